@@ -1,0 +1,108 @@
+"""Kinetics in Fossen's matrix form (Anam et al. 2015, eq. 19-45):
+
+    M nu_dot + C_RB(nu) nu + C_A(nu) nu + D(nu) nu + g(eta) = tau,   M = M_RB + M_A
+
+All forces and moments are body-frame, about the reference point CO
+(N and N*m). Pure functions, compiled with numba for the real-time loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from plant.small_matrices import matmul, matvec
+
+
+@njit(cache=True)
+def skew(a: np.ndarray) -> np.ndarray:
+    """S(a), the cross-product matrix: S(a) b = a x b."""
+    S = np.zeros((3, 3))
+    S[0, 1] = -a[2]
+    S[0, 2] = a[1]
+    S[1, 0] = a[2]
+    S[1, 2] = -a[0]
+    S[2, 0] = -a[1]
+    S[2, 1] = a[0]
+    return S
+
+
+@njit(cache=True)
+def rigid_body_mass_matrix(m: float, r_G: np.ndarray, I_O: np.ndarray) -> np.ndarray:
+    """M_RB = [[m I3, -m S(r_G)], [m S(r_G), I_O]] (paper eq. 19-24, typos corrected).
+
+    m in kg, r_G = CG from CO in m (body frame), I_O = diagonal inertia about CO (kg m^2).
+    """
+    M = np.zeros((6, 6))
+    S = skew(r_G)
+    for i in range(3):
+        M[i, i] = m
+        M[3 + i, 3 + i] = I_O[i]
+    M[0:3, 3:6] = -m * S
+    M[3:6, 0:3] = m * S
+    return M
+
+
+@njit(cache=True)
+def rigid_body_coriolis(nu: np.ndarray, m: float, r_G: np.ndarray, I_O: np.ndarray) -> np.ndarray:
+    """C_RB(nu), Fossen's velocity-independent form; skew-symmetric, so nu' C nu = 0.
+
+    C_RB = [[m S(nu2), -m S(nu2) S(r_G)], [m S(r_G) S(nu2), -S(I_O nu2)]]
+    """
+    nu2 = nu[3:6]
+    S_nu2 = skew(nu2)
+    S_rG = skew(r_G)
+    C = np.zeros((6, 6))
+    C[0:3, 0:3] = m * S_nu2
+    C[0:3, 3:6] = -m * matmul(S_nu2, S_rG)
+    C[3:6, 0:3] = m * matmul(S_rG, S_nu2)
+    C[3:6, 3:6] = -skew(I_O * nu2)
+    return C
+
+
+@njit(cache=True)
+def added_mass_coriolis(nu: np.ndarray, M_A: np.ndarray) -> np.ndarray:
+    """C_A(nu) from M_A by Fossen's formula (reproduces paper eq. 25-35 without its typos).
+
+    C_A = [[0, -S(A11 nu1 + A12 nu2)], [-S(A11 nu1 + A12 nu2), -S(A21 nu1 + A22 nu2)]]
+    """
+    a1 = matvec(M_A[0:3, :], nu)
+    a2 = matvec(M_A[3:6, :], nu)
+    C = np.zeros((6, 6))
+    S1 = skew(a1)
+    C[0:3, 3:6] = -S1
+    C[3:6, 0:3] = -S1
+    C[3:6, 3:6] = -skew(a2)
+    return C
+
+
+@njit(cache=True)
+def damping_forces(nu: np.ndarray, D_L: np.ndarray, D_Q: np.ndarray) -> np.ndarray:
+    """D(nu) nu = D_L nu + D_Q (|nu| * nu) (paper eq. 36-42), N and N*m, resisting motion.
+
+    D_Q holds the paper's quadratic terms, including the couplings M_w|w| and N_v|v|.
+    """
+    return matvec(D_L, nu) + matvec(D_Q, np.abs(nu) * nu)
+
+
+@njit(cache=True)
+def restoring_forces(eta: np.ndarray, W: float, B: float, r_G: np.ndarray, r_B: np.ndarray) -> np.ndarray:
+    """g(eta), weight W at r_G and buoyancy B at r_B (N, m), left-hand-side form (paper eq. 43-45).
+
+    The paper's eq. 45 is the same vector with the opposite sign, on the right-hand side.
+    """
+    phi, theta = eta[3], eta[4]
+    sphi, cphi = math.sin(phi), math.cos(phi)
+    sth, cth = math.sin(theta), math.cos(theta)
+    xG, yG, zG = r_G[0], r_G[1], r_G[2]
+    xB, yB, zB = r_B[0], r_B[1], r_B[2]
+    g = np.empty(6)
+    g[0] = (W - B) * sth
+    g[1] = -(W - B) * cth * sphi
+    g[2] = -(W - B) * cth * cphi
+    g[3] = -(yG * W - yB * B) * cth * cphi + (zG * W - zB * B) * cth * sphi
+    g[4] = (zG * W - zB * B) * sth + (xG * W - xB * B) * cth * cphi
+    g[5] = -(xG * W - xB * B) * cth * sphi - (yG * W - yB * B) * sth
+    return g

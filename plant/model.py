@@ -1,0 +1,124 @@
+"""The ROV plant: state derivative x_dot = f(x, F) and a fixed-step RK4 integrator.
+
+x = [eta, nu] (12 states; see plant.kinematics for frames and units), F = thrust
+of each thruster (N). The compiled core takes the vehicle as a PlantArrays
+tuple of numpy arrays, built once from VehicleParams.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from numba import njit
+
+from plant.small_matrices import matvec
+
+from plant.kinematics import eta_dot
+from plant.kinetics import (added_mass_coriolis, damping_forces, restoring_forces,
+                            rigid_body_coriolis, rigid_body_mass_matrix)
+from plant.thrusters import ThrusterBank, thrust_allocation_matrix
+from plant.vehicle import VehicleParams
+
+
+class PlantArrays(NamedTuple):
+    """The vehicle as the compiled dynamics see it (SI units, body frame about CO)."""
+
+    M_inv: np.ndarray          # (M_RB + M_A)^-1, 6x6
+    M_A: np.ndarray            # added mass, 6x6
+    m: float                   # mass, kg
+    r_G: np.ndarray            # CG from CO, m
+    r_B: np.ndarray            # CB from CO, m
+    I_O: np.ndarray            # diagonal inertia about CO, kg m^2
+    W: float                   # weight, N
+    B: float                   # buoyancy, N
+    D_L: np.ndarray            # linear damping, 6x6
+    D_Q: np.ndarray            # quadratic damping, 6x6
+    thrust_matrix: np.ndarray  # allocation matrix, 6 x n_thrusters
+
+
+def plant_arrays(vehicle: VehicleParams) -> PlantArrays:
+    r_G = np.array(vehicle.center_of_gravity_m, dtype=float)
+    I_O = np.array(vehicle.inertia_about_origin_kg_m2, dtype=float)
+    M = rigid_body_mass_matrix(vehicle.mass_kg, r_G, I_O) + vehicle.added_mass_matrix
+    return PlantArrays(
+        M_inv=np.ascontiguousarray(np.linalg.inv(M)),
+        M_A=np.ascontiguousarray(vehicle.added_mass_matrix, dtype=float),
+        m=float(vehicle.mass_kg), r_G=r_G,
+        r_B=np.array(vehicle.center_of_buoyancy_m, dtype=float), I_O=I_O,
+        W=float(vehicle.weight_N), B=float(vehicle.buoyancy_N),
+        D_L=np.ascontiguousarray(vehicle.linear_damping_matrix, dtype=float),
+        D_Q=np.ascontiguousarray(vehicle.quadratic_damping_matrix, dtype=float),
+        thrust_matrix=np.ascontiguousarray(thrust_allocation_matrix(vehicle.thrusters)),
+    )
+
+
+def mass_matrix(vehicle: VehicleParams) -> np.ndarray:
+    """M = M_RB + M_A (6x6)."""
+    return rigid_body_mass_matrix(vehicle.mass_kg, np.array(vehicle.center_of_gravity_m, dtype=float),
+                                  np.array(vehicle.inertia_about_origin_kg_m2, dtype=float)) + vehicle.added_mass_matrix
+
+
+@njit(cache=True)
+def generalized_forces(x: np.ndarray, thrust: np.ndarray, p: PlantArrays) -> np.ndarray:
+    """tau - C_RB(nu) nu - C_A(nu) nu - D(nu) nu - g(eta): the right-hand side M nu_dot equals."""
+    eta = x[0:6]
+    nu = x[6:12]
+    tau = matvec(p.thrust_matrix, thrust)
+    return (tau
+            - matvec(rigid_body_coriolis(nu, p.m, p.r_G, p.I_O), nu)
+            - matvec(added_mass_coriolis(nu, p.M_A), nu)
+            - damping_forces(nu, p.D_L, p.D_Q)
+            - restoring_forces(eta, p.W, p.B, p.r_G, p.r_B))
+
+
+@njit(cache=True)
+def state_derivative(x: np.ndarray, thrust: np.ndarray, p: PlantArrays) -> np.ndarray:
+    """x_dot = [J(eta) nu, M^-1 (tau - C nu - D nu - g)]."""
+    x_dot = np.empty(12)
+    x_dot[0:6] = eta_dot(x[0:6], x[6:12])
+    x_dot[6:12] = matvec(p.M_inv, generalized_forces(x, thrust, p))
+    return x_dot
+
+
+@njit(cache=True)
+def rk4_step(x: np.ndarray, thrust: np.ndarray, dt: float, p: PlantArrays) -> np.ndarray:
+    """One classical Runge-Kutta step of dt seconds with thrust held constant."""
+    k1 = state_derivative(x, thrust, p)
+    k2 = state_derivative(x + 0.5 * dt * k1, thrust, p)
+    k3 = state_derivative(x + 0.5 * dt * k2, thrust, p)
+    k4 = state_derivative(x + dt * k3, thrust, p)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+class Plant:
+    """A vehicle in the water: state, thrusters with lag, and time.
+
+    step() holds the thruster inputs for one step (zero-order hold, as a
+    flight controller's PWM output does) and advances the state with RK4.
+    """
+
+    def __init__(self, vehicle: VehicleParams, x0: Sequence[float] | None = None):
+        self.vehicle = vehicle
+        self.arrays = plant_arrays(vehicle)
+        self.thrusters = ThrusterBank(vehicle.thrusters)
+        self.x = np.zeros(12) if x0 is None else np.array(x0, dtype=float)
+        if self.x.shape != (12,):
+            raise ValueError(f"initial state must have 12 entries [eta, nu], got shape {self.x.shape}")
+        self.time_s = 0.0
+        self.nu_dot = np.zeros(6)
+
+    @property
+    def eta(self) -> np.ndarray:
+        return self.x[0:6]
+
+    @property
+    def nu(self) -> np.ndarray:
+        return self.x[6:12]
+
+    def step(self, thruster_inputs: Sequence[float], dt_s: float) -> None:
+        """Advance dt_s seconds with normalised thruster inputs in [-1, 1]."""
+        thrust = self.thrusters.step(thruster_inputs, dt_s)
+        self.x = rk4_step(self.x, thrust, dt_s, self.arrays)
+        self.nu_dot = state_derivative(self.x, thrust, self.arrays)[6:12]
+        self.time_s += dt_s

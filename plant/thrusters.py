@@ -1,0 +1,113 @@
+"""Thrusters as configuration: geometry -> allocation matrix, input -> thrust curves, lag.
+
+Anam et al. 2015 (eq. 46-51) hard-code four thrusters; here any layout is a list
+in the vehicle file. Thruster i at position r_i (body, m from CO) pushing along
+unit vector d_i contributes the column [d_i; r_i x d_i] of the allocation matrix,
+so tau = B F for thrust magnitudes F (N). That writes every moment arm's sign out
+from the geometry instead of by hand.
+
+Input is normalised, V in [-1, 1]; PWM maps as V = (pwm_us - 1500) / 400.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from plant.vehicle import ThrusterParams
+
+PWM_NEUTRAL_US = 1500.0
+PWM_HALF_RANGE_US = 400.0
+
+
+def thrust_allocation_matrix(thrusters: Sequence[ThrusterParams]) -> np.ndarray:
+    """B (6 x n): tau = B @ thrust_N, forces (N) and moments about CO (N*m), body frame."""
+    B = np.zeros((6, len(thrusters)))
+    for i, t in enumerate(thrusters):
+        d = np.array(t.direction)
+        B[0:3, i] = d
+        B[3:6, i] = np.cross(np.array(t.position_m), d)
+    return B
+
+
+def pwm_to_input(pwm_us: float) -> float:
+    """PWM pulse width (us) -> normalised input V, 1100..1900 us -> -1..1."""
+    return (pwm_us - PWM_NEUTRAL_US) / PWM_HALF_RANGE_US
+
+
+def input_to_pwm(v: float) -> float:
+    return PWM_NEUTRAL_US + PWM_HALF_RANGE_US * v
+
+
+def steady_thrust_N(t: ThrusterParams, v: float) -> float:
+    """Steady-state thrust (N) for normalised input v (clamped to [-1, 1])."""
+    v = min(1.0, max(-1.0, v))
+    if t.model == "ideal":
+        # The paper's thrusters: force = command, saturated.
+        return v * (t.max_forward_thrust_N if v >= 0.0 else t.max_reverse_thrust_N)
+    if t.model == "t200":
+        offset_us = abs(v) * PWM_HALF_RANGE_US
+        if offset_us <= t.deadband_half_width_us:
+            return 0.0
+        fraction = (offset_us - t.deadband_half_width_us) / (PWM_HALF_RANGE_US - t.deadband_half_width_us)
+        magnitude = fraction ** t.curve_exponent
+        return magnitude * (t.max_forward_thrust_N if v > 0.0 else -t.max_reverse_thrust_N)
+    # polynomial (von Benzon et al. 2022 for the BlueROV2), saturated to the stated limits
+    thrust = sum(c * v ** k for k, c in t.polynomial_terms)
+    return min(t.max_forward_thrust_N, max(-t.max_reverse_thrust_N, thrust))
+
+
+def input_for_thrust(t: ThrusterParams, thrust_N: float) -> float:
+    """Inverse of steady_thrust_N: the input v that gives thrust_N (saturated).
+
+    What a controller's mixer uses to turn desired thrust into an output.
+    """
+    if t.model == "ideal":
+        limit = t.max_forward_thrust_N if thrust_N >= 0.0 else t.max_reverse_thrust_N
+        return min(1.0, max(-1.0, thrust_N / limit))
+    if t.model == "t200":
+        if thrust_N == 0.0:
+            return 0.0
+        limit = t.max_forward_thrust_N if thrust_N > 0.0 else t.max_reverse_thrust_N
+        fraction = min(1.0, abs(thrust_N) / limit) ** (1.0 / t.curve_exponent)
+        db = t.deadband_half_width_us
+        offset_us = db + fraction * (PWM_HALF_RANGE_US - db)
+        return math.copysign(offset_us / PWM_HALF_RANGE_US, thrust_N)
+    # polynomial: monotonic on [-1, 1] for sane curves; bisection is exact enough and safe.
+    lo, hi = -1.0, 1.0
+    target = min(steady_thrust_N(t, 1.0), max(steady_thrust_N(t, -1.0), thrust_N))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if steady_thrust_N(t, mid) < target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+class ThrusterBank:
+    """The vehicle's thrusters with their first-order lag state.
+
+    Each thruster's thrust follows its steady-state curve through
+    F_dot = (F_ss - F) / time_constant; over a step of dt the exact discrete
+    solution is used, so the lag is right at any step size.
+    """
+
+    def __init__(self, thrusters: Sequence[ThrusterParams]):
+        self.params = tuple(thrusters)
+        self.thrust_N = np.zeros(len(self.params))
+        self.commanded_N = np.zeros(len(self.params))
+
+    def step(self, inputs: Sequence[float], dt_s: float) -> np.ndarray:
+        """Advance by dt_s with normalised inputs; returns the applied thrust (N)."""
+        for i, (t, v) in enumerate(zip(self.params, inputs)):
+            target = steady_thrust_N(t, v)
+            self.commanded_N[i] = target
+            if t.time_constant_s <= 0.0:
+                self.thrust_N[i] = target
+            else:
+                alpha = 1.0 - math.exp(-dt_s / t.time_constant_s)
+                self.thrust_N[i] += alpha * (target - self.thrust_N[i])
+        return self.thrust_N
