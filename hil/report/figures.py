@@ -1,0 +1,846 @@
+"""The report's figures: pure functions from a run log's contents to numbers.
+
+Nothing here reads files, draws or formats; :func:`summarize` takes a
+:class:`hil.run_log_reader.RunLogContents` and returns a :class:`ReportFigures`, and
+:func:`as_summary` turns that into the JSON-ready ``summary.json`` dict (NaN/inf -> null).
+
+Clocks (see :mod:`hil.run_log`): frame and event ``log_time_ns`` are wall time at
+send/receive; ``/plant/timing`` fields are on the loop's monotonic clock. Every figure
+below uses differences within one clock only, so the two never need relating.
+Time distributions are in milliseconds; times of day are seconds since the run started.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hil.metrics import scenario_metrics
+from hil.run_log import DIRECTIONS
+from hil.run_log_reader import EventRecord, MavlinkFrameRecord, RunLogContents
+
+NS_PER_MS = 1_000_000
+NS_PER_S = 1_000_000_000
+UNKNOWN = "unknown"
+
+HEADER_KEYS = (
+    "rov_hil_version", "git_revision", "python", "machine_cores", "kernel", "clock_mode",
+    "plant_rate_hz", "profile", "link", "link_baud", "realtime_priority", "cpu_affinity",
+    "scenario", "vehicle",
+)
+"""Metadata keys that say how the run was made; shown as ``"unknown"`` when absent."""
+
+TOPIC_LINK_STATS = "/link/stats"
+
+# Messages the plant sends once per step, by profile: the "tick" whose rate is compared
+# with plant_rate_hz.
+TICK_MESSAGES = {"px4": "HIL_SENSOR", "ardusub": "ATTITUDE"}
+
+# Controller -> plant messages that carry an actuator command, in priority order: a log
+# is scored on the first one it contains, so a controller that also sends e.g.
+# RC_CHANNELS_OVERRIDE does not double its apparent command rate.
+COMMAND_MESSAGES = ("HIL_ACTUATOR_CONTROLS", "SERVO_OUTPUT_RAW", "SET_ACTUATOR_CONTROL_TARGET",
+                    "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL")
+
+HISTOGRAM_BINS = 40
+
+
+# --- distributions -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Histogram:
+    """Counts per bin in ``unit``; ``edges`` has one more entry than ``counts``.
+
+    Bins are closed on the left, the last one also on the right; ``overflow`` counts the
+    values above ``edges[-1]`` (the far tail, cut so one outlier does not flatten the plot).
+    """
+
+    unit: str
+    edges: list[float]
+    counts: list[int]
+    overflow: int
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """Order statistics of one quantity in ``unit``; all None when ``count`` is 0.
+
+    Percentiles are ``numpy.percentile`` with its default linear interpolation.
+    ``std`` is the population standard deviation.
+    """
+
+    unit: str
+    count: int
+    min: float | None
+    mean: float | None
+    std: float | None
+    p50: float | None
+    p90: float | None
+    p99: float | None
+    p99_9: float | None
+    max: float | None
+    histogram: Histogram
+
+
+def _nice_step(raw: float) -> float:
+    """Smallest 1/2/2.5/5 x 10^k not below ``raw`` (> 0): readable bin widths."""
+    exponent = math.floor(math.log10(raw))
+    for mantissa in (1.0, 2.0, 2.5, 5.0, 10.0):
+        step = mantissa * 10.0 ** exponent
+        if step >= raw * (1 - 1e-12):
+            return step
+    return 10.0 ** (exponent + 1)
+
+
+def histogram(values: np.ndarray, unit: str, *, bins: int = HISTOGRAM_BINS) -> Histogram:
+    """``bins`` equal bins of a nice width from the minimum up to past the 99.9th percentile."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return Histogram(unit=unit, edges=[], counts=[], overflow=0)
+    low, high = float(values.min()), float(np.percentile(values, 99.9))
+    # A constant quantity still gets a bin of a sensible width around it.
+    span = high - low if high > low else max(abs(low) * 1e-3, 1e-6)
+    step = _nice_step(span / bins)
+    start = math.floor(low / step) * step
+    count = bins
+    while start + count * step < high:  # the floor above can leave the top short by a bin
+        count += 1
+    # Rounding keeps edges like 0.30000000000000004 out of tables; 1e-9 of a unit is far
+    # below any resolution the log has.
+    edges = np.round(start + step * np.arange(count + 1), 9)
+    inside = values[values <= edges[-1]]
+    counts, _ = np.histogram(inside, bins=edges)
+    return Histogram(unit=unit, edges=edges.tolist(), counts=counts.astype(int).tolist(),
+                     overflow=int(values.size - inside.size))
+
+
+def distribution(values: Sequence[float] | np.ndarray, unit: str) -> Distribution:
+    """Summarize ``values`` (already in ``unit``); non-finite values are dropped."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return Distribution(unit, 0, None, None, None, None, None, None, None, None,
+                            histogram(values, unit))
+    p50, p90, p99, p99_9 = np.percentile(values, [50, 90, 99, 99.9])
+    return Distribution(
+        unit=unit, count=int(values.size), min=float(values.min()), mean=float(values.mean()),
+        std=float(values.std()), p50=float(p50), p90=float(p90), p99=float(p99),
+        p99_9=float(p99_9), max=float(values.max()), histogram=histogram(values, unit),
+    )
+
+
+def longest_true_run(mask: np.ndarray) -> int:
+    """Length of the longest run of consecutive True entries."""
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return 0
+    edges = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return int((ends - starts).max())
+
+
+# --- the log and the run -------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LogStatus:
+    """The file itself: was it closed properly, how much it holds.
+
+    ``duration_s`` spans the first to the last message (wall clock, s); ``closed`` is True
+    when the writer wrote its summary record, i.e. the run ended normally.
+    """
+
+    path: str
+    truncated: bool
+    truncation_reason: str | None
+    closed: bool
+    exit_status: str
+    message_count: int
+    duration_s: float | None
+
+
+@dataclass(frozen=True)
+class RunDescription:
+    """How the run was made: :data:`HEADER_KEYS` (``"unknown"`` when absent) and the rest."""
+
+    header: dict[str, str]
+    other: dict[str, str]
+
+
+def _all_log_times(contents: RunLogContents) -> np.ndarray:
+    parts = [np.asarray([f.log_time_ns for f in contents.frames[d]], dtype=np.int64) for d in DIRECTIONS]
+    parts += [contents.timings.log_time_ns, contents.states.log_time_ns,
+              np.asarray([e.log_time_ns for e in contents.events], dtype=np.int64)]
+    parts = [p for p in parts if p.size]
+    return np.concatenate(parts) if parts else np.empty(0, dtype=np.int64)
+
+
+def run_start_ns(contents: RunLogContents) -> int | None:
+    """Wall time the run started: the ``run_start`` event, else the earliest message."""
+    for event in contents.events:
+        if event.kind == "run_start":
+            return event.log_time_ns
+    times = _all_log_times(contents)
+    return int(times.min()) if times.size else None
+
+
+def log_status(contents: RunLogContents, log_path: str) -> LogStatus:
+    times = _all_log_times(contents)
+    summary = contents.summary_metadata
+    return LogStatus(
+        path=log_path,
+        truncated=contents.truncated,
+        truncation_reason=contents.truncation_reason,
+        closed=summary is not None,
+        exit_status=summary.get("exit_status", UNKNOWN) if summary else "not closed",
+        message_count=contents.message_count,
+        duration_s=float(times.max() - times.min()) / NS_PER_S if times.size else None,
+    )
+
+
+def run_description(metadata: Mapping[str, str]) -> RunDescription:
+    header = {key: metadata.get(key, UNKNOWN) for key in HEADER_KEYS}
+    other = {key: value for key, value in sorted(metadata.items()) if key not in header}
+    return RunDescription(header=header, other=other)
+
+
+def _metadata_float(metadata: Mapping[str, str], key: str) -> float | None:
+    try:
+        value = float(metadata[key])
+    except (KeyError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+# --- plant step timing ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MissedDeadlines:
+    """Steps that missed their deadline: how many, what share, the longest streak.
+
+    The worst lateness is located by step number and simulation time (s).
+    """
+
+    count: int
+    ratio: float | None
+    longest_run: int
+    worst_lateness_ms: float | None
+    worst_lateness_step: int | None
+    worst_lateness_sim_time_s: float | None
+
+
+@dataclass(frozen=True)
+class StepTimingFigures:
+    """``/plant/timing``: wake-up lateness and compute time per step (ms), missed deadlines."""
+
+    steps: int
+    lateness: Distribution
+    compute: Distribution
+    missed: MissedDeadlines
+
+
+def step_timing_figures(contents: RunLogContents) -> StepTimingFigures:
+    timings = contents.timings
+    late_ms = timings.late_ns / NS_PER_MS
+    steps = len(timings)
+    worst = int(np.argmax(timings.late_ns)) if steps else None
+    # Runs are counted in log order: a step missing from the log (cut by a crash) ends
+    # nothing, it simply is not there to count.
+    missed = MissedDeadlines(
+        count=int(timings.missed.sum()),
+        ratio=float(timings.missed.mean()) if steps else None,
+        longest_run=longest_true_run(timings.missed),
+        worst_lateness_ms=float(late_ms[worst]) if worst is not None else None,
+        worst_lateness_step=int(timings.step[worst]) if worst is not None else None,
+        worst_lateness_sim_time_s=float(timings.sim_time_s[worst]) if worst is not None else None,
+    )
+    return StepTimingFigures(steps=steps, lateness=distribution(late_ms, "ms"),
+                             compute=distribution(timings.compute_ns / NS_PER_MS, "ms"), missed=missed)
+
+
+# --- sensor -> command round trip -------------------------------------------------------
+
+@dataclass(frozen=True)
+class EchoRule:
+    """A plant message whose time the controller's command echoes back.
+
+    The plant frame's ``sent_field`` times ``sent_scale`` (to µs), reduced modulo
+    ``modulus`` when the echoing field is narrower, must equal the controller frame's
+    ``answer_field``.
+    """
+
+    sent: str
+    sent_field: str
+    sent_scale: int
+    answer: str
+    answer_field: str
+    modulus: int | None
+
+
+ECHO_RULES = (
+    EchoRule("HIL_SENSOR", "time_usec", 1, "HIL_ACTUATOR_CONTROLS", "time_usec", None),
+    # SERVO_OUTPUT_RAW.time_usec is uint32: it wraps every 71.6 min of boot time.
+    EchoRule("ATTITUDE", "time_boot_ms", 1000, "SERVO_OUTPUT_RAW", "time_usec", 2 ** 32),
+)
+
+
+@dataclass(frozen=True)
+class RoundTrip:
+    """Sensor -> command round trip: controller frame receive time - plant frame send time (ms).
+
+    ``method`` is ``"echo"`` (commands echo the sensor time, see :data:`ECHO_RULES`),
+    ``"timesync"`` (plant TIMESYNC requests answered by the controller, used only when
+    nothing echoes) or ``"none"``. ``sensor_frames`` counts the plant frames that could be
+    answered and ``answered_ratio`` the share that were. ``series_*`` is one point per
+    pair: the sensor frame's simulation time (s) and its round trip (ms).
+    """
+
+    method: str
+    pairs: int
+    sensor_frames: int
+    answered_ratio: float | None
+    distribution: Distribution
+    series_sim_time_s: list[float]
+    series_ms: list[float]
+
+
+def _field_int(frame: MavlinkFrameRecord, name: str) -> int | None:
+    value = (frame.fields or {}).get(name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return int(value)
+
+
+def match_answers(sent: Iterable[tuple[int, Any]], answers: Iterable[tuple[int, Any]]) -> list[tuple[int, int]]:
+    """Pair each question ``(send_ns, key)`` with the first answer ``(receive_ns, key)`` after it.
+
+    Returns ``(send_ns, receive_ns)`` pairs. Both streams are walked in time order; an
+    answer pairs with the oldest unanswered question carrying its key, which is then
+    consumed, so repeated answers (a controller re-sending its last command) are not new
+    round trips and a key that wraps around later pairs afresh. Ties go to the question.
+    """
+    timeline = sorted([(t, 0, key) for t, key in sent] + [(t, 1, key) for t, key in answers],
+                      key=lambda item: (item[0], item[1]))
+    pending: dict[Any, int] = {}
+    pairs: list[tuple[int, int]] = []
+    for t, is_answer, key in timeline:
+        if not is_answer:
+            pending.setdefault(key, t)
+        elif key in pending:
+            pairs.append((pending.pop(key), t))
+    return pairs
+
+
+def _echo_keys(contents: RunLogContents) -> tuple[list[tuple[int, Any]], list[tuple[int, Any]]]:
+    sent: list[tuple[int, Any]] = []
+    answers: list[tuple[int, Any]] = []
+    rules_by_sent = {rule.sent: rule for rule in ECHO_RULES}
+    rules_by_answer = {rule.answer: rule for rule in ECHO_RULES}
+    for frame in contents.frames["plant_to_controller"]:
+        rule = rules_by_sent.get(frame.msg_name or "")
+        value = _field_int(frame, rule.sent_field) if rule else None
+        if value is not None:
+            value *= rule.sent_scale
+            if rule.modulus:
+                value %= rule.modulus
+            sent.append((frame.log_time_ns, (rule.sent, value)))
+    for frame in contents.frames["controller_to_plant"]:
+        rule = rules_by_answer.get(frame.msg_name or "")
+        value = _field_int(frame, rule.answer_field) if rule else None
+        if value is not None:
+            if rule.modulus:
+                value %= rule.modulus
+            answers.append((frame.log_time_ns, (rule.sent, value)))
+    return sent, answers
+
+
+def _timesync_keys(contents: RunLogContents) -> tuple[list[tuple[int, Any]], list[tuple[int, Any]]]:
+    # MAVLink TIMESYNC: a request has tc1 == 0 and the requester's time in ts1; the reply
+    # carries its own time in tc1 and echoes ts1. Only plant-initiated exchanges time the
+    # controller; controller-initiated ones would time the plant.
+    def keyed(frames: list[MavlinkFrameRecord], request: bool) -> list[tuple[int, Any]]:
+        out = []
+        for frame in frames:
+            if frame.msg_name != "TIMESYNC":
+                continue
+            tc1, ts1 = _field_int(frame, "tc1"), _field_int(frame, "ts1")
+            if tc1 is not None and ts1 is not None and (tc1 == 0) == request:
+                out.append((frame.log_time_ns, ts1))
+        return out
+
+    return (keyed(contents.frames["plant_to_controller"], True),
+            keyed(contents.frames["controller_to_plant"], False))
+
+
+def round_trip_figures(contents: RunLogContents) -> RoundTrip:
+    method = "echo"
+    sent, answers = _echo_keys(contents)
+    pairs = match_answers(sent, answers)
+    if not pairs:
+        timesync_sent, timesync_answers = _timesync_keys(contents)
+        timesync_pairs = match_answers(timesync_sent, timesync_answers)
+        if timesync_pairs:
+            method, sent, pairs = "timesync", timesync_sent, timesync_pairs
+        else:
+            method = "none"
+    send_ns = np.asarray([p[0] for p in pairs], dtype=np.int64)
+    rtt_ms = (np.asarray([p[1] for p in pairs], dtype=np.int64) - send_ns) / NS_PER_MS
+    return RoundTrip(
+        method=method,
+        pairs=len(pairs),
+        sensor_frames=len(sent),
+        answered_ratio=len(pairs) / len(sent) if sent else None,
+        distribution=distribution(rtt_ms, "ms"),
+        series_sim_time_s=_sim_time_at(contents, send_ns).tolist(),
+        series_ms=rtt_ms.tolist(),
+    )
+
+
+def _sim_time_at(contents: RunLogContents, wall_ns: np.ndarray) -> np.ndarray:
+    """Simulation time (s) at wall times, from the steps' (log time, sim time) pairs.
+
+    Falls back to seconds since the run started when the log has no step timing.
+    """
+    timings = contents.timings
+    if wall_ns.size == 0:
+        return np.empty(0)
+    if len(timings) >= 2:
+        order = np.argsort(timings.log_time_ns, kind="stable")
+        return np.interp(wall_ns.astype(float), timings.log_time_ns[order].astype(float),
+                         timings.sim_time_s[order])
+    start = run_start_ns(contents) or int(wall_ns.min())
+    return (wall_ns - start) / NS_PER_S
+
+
+# --- the link ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LinkDirection:
+    """Traffic one way, as logged.
+
+    ``lost_frames`` comes from ``/link/stats`` when the loop wrote it
+    (``lost_frames_source == "link_stats"``), else from sequence gaps per (sysid, compid)
+    modulo 256 (``"sequence"``); ``sequence_lost_frames`` is always the latter. A repeated
+    sequence number is a duplicate, not 255 lost frames. ``bad_crc``/``parse_errors`` are
+    None without ``/link/stats``; ``bad_frames`` is their sum, else the ``bad_frame``
+    events. ``utilisation`` = bytes x 10 bits (8N1) / (baud x link duration), serial only.
+    """
+
+    direction: str
+    frames: int
+    bytes: int
+    rate_hz: float | None
+    bytes_per_s: float | None
+    streams: int
+    sequence_gaps: int
+    sequence_lost_frames: int
+    duplicates: int
+    lost_frames: int
+    lost_frames_source: str
+    bad_crc: int | None
+    parse_errors: int | None
+    bad_frame_events: int
+    bad_frames: int
+    utilisation: float | None
+    messages: dict[str, int]
+
+
+@dataclass(frozen=True)
+class TickRate:
+    """The plant's once-per-step message: achieved rate vs ``plant_rate_hz`` (Hz)."""
+
+    message: str | None
+    count: int
+    achieved_hz: float | None
+    configured_hz: float | None
+    ratio: float | None
+
+
+@dataclass(frozen=True)
+class LinkFigures:
+    """Both directions of the link plus totals; ``duration_s`` spans first to last frame."""
+
+    name: str
+    baud: int | None
+    duration_s: float | None
+    directions: dict[str, LinkDirection]
+    tick: TickRate
+    lost_frames: int
+    bad_frames: int
+    utilisation_max: float | None
+
+
+@dataclass(frozen=True)
+class SequenceGaps:
+    """Gaps in MAVLink sequence numbers of one direction (each sender counted separately)."""
+
+    streams: int
+    gaps: int
+    lost: int
+    duplicates: int
+
+
+def sequence_gaps(frames: Iterable[MavlinkFrameRecord]) -> SequenceGaps:
+    last: dict[tuple[int | None, int | None], int] = {}
+    gaps = lost = duplicates = 0
+    for frame in frames:
+        if frame.seq is None:
+            continue
+        stream = (frame.sysid, frame.compid)
+        previous = last.get(stream)
+        last[stream] = frame.seq
+        if previous is None:
+            continue
+        skipped = (frame.seq - previous - 1) % 256
+        if skipped == 255:
+            duplicates += 1
+        elif skipped:
+            gaps += 1
+            lost += skipped
+    return SequenceGaps(streams=len(last), gaps=gaps, lost=lost, duplicates=duplicates)
+
+
+def _rate(times_ns: Sequence[int]) -> float | None:
+    """Events per second from the count and the span: (n - 1) / (last - first)."""
+    if len(times_ns) < 2:
+        return None
+    span = max(times_ns) - min(times_ns)
+    return (len(times_ns) - 1) * NS_PER_S / span if span > 0 else None
+
+
+def last_link_stats(contents: RunLogContents) -> dict[str, dict[str, Any]]:
+    """The last ``/link/stats`` record per direction (the counters are cumulative)."""
+    latest: dict[str, dict[str, Any]] = {}
+    for _, msg in contents.other.get(TOPIC_LINK_STATS, []):
+        direction = msg.get("direction")
+        if direction in DIRECTIONS:
+            latest[direction] = msg
+    return latest
+
+
+def _stats_int(stats: Mapping[str, Any] | None, key: str) -> int | None:
+    value = None if stats is None else stats.get(key)
+    return int(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+def _bad_frame_events(events: Iterable[EventRecord]) -> Counter[str]:
+    # The bench parses only what it receives, so a bad_frame without a direction is inbound.
+    return Counter(str(e.fields.get("direction", "controller_to_plant")) for e in events if e.kind == "bad_frame")
+
+
+def link_figures(contents: RunLogContents) -> LinkFigures:
+    metadata = contents.metadata
+    all_frames = [f for d in DIRECTIONS for f in contents.frames[d]]
+    frame_times = [f.log_time_ns for f in all_frames]
+    duration_ns = max(frame_times) - min(frame_times) if len(frame_times) >= 2 else 0
+    baud_value = _metadata_float(metadata, "link_baud")
+    baud = int(baud_value) if baud_value and baud_value > 0 else None
+    stats = last_link_stats(contents)
+    bad_events = _bad_frame_events(contents.events)
+    directions: dict[str, LinkDirection] = {}
+    for direction in DIRECTIONS:
+        frames = contents.frames[direction]
+        n_bytes = sum(len(f.raw) for f in frames)
+        gaps = sequence_gaps(frames)
+        own = stats.get(direction)
+        stats_lost = _stats_int(own, "lost_frames")
+        bad_crc, parse_errors = _stats_int(own, "bad_crc"), _stats_int(own, "parse_errors")
+        directions[direction] = LinkDirection(
+            direction=direction,
+            frames=len(frames),
+            bytes=n_bytes,
+            rate_hz=_rate([f.log_time_ns for f in frames]),
+            bytes_per_s=n_bytes * NS_PER_S / duration_ns if duration_ns else None,
+            streams=gaps.streams,
+            sequence_gaps=gaps.gaps,
+            sequence_lost_frames=gaps.lost,
+            duplicates=gaps.duplicates,
+            lost_frames=gaps.lost if stats_lost is None else stats_lost,
+            lost_frames_source="sequence" if stats_lost is None else "link_stats",
+            bad_crc=bad_crc,
+            parse_errors=parse_errors,
+            bad_frame_events=bad_events.get(direction, 0),
+            bad_frames=(bad_crc or 0) + (parse_errors or 0) if own is not None else bad_events.get(direction, 0),
+            utilisation=n_bytes * 10 * NS_PER_S / (baud * duration_ns) if baud and duration_ns else None,
+            messages=dict(sorted(Counter(f.msg_name or "?" for f in frames).items())),
+        )
+    utilisations = [d.utilisation for d in directions.values() if d.utilisation is not None]
+    links = sorted({f.link for f in all_frames})
+    return LinkFigures(
+        name=metadata.get("link") or (", ".join(links) if links else UNKNOWN),
+        baud=baud,
+        duration_s=duration_ns / NS_PER_S if duration_ns else None,
+        directions=directions,
+        tick=tick_rate(contents),
+        lost_frames=sum(d.lost_frames for d in directions.values()),
+        bad_frames=sum(d.bad_frames for d in directions.values()),
+        utilisation_max=max(utilisations) if utilisations else None,
+    )
+
+
+def tick_rate(contents: RunLogContents) -> TickRate:
+    frames = contents.frames["plant_to_controller"]
+    counts = Counter(f.msg_name for f in frames)
+    message = TICK_MESSAGES.get(contents.metadata.get("profile", ""))
+    if message is None:  # profile unknown: whichever tick message the plant sent most
+        candidates = [m for m in TICK_MESSAGES.values() if counts.get(m)]
+        message = max(candidates, key=lambda m: counts[m]) if candidates else None
+    achieved = _rate([f.log_time_ns for f in frames if f.msg_name == message]) if message else None
+    configured = _metadata_float(contents.metadata, "plant_rate_hz")
+    return TickRate(
+        message=message,
+        count=counts.get(message, 0) if message else 0,
+        achieved_hz=achieved,
+        configured_hz=configured,
+        ratio=achieved / configured if achieved is not None and configured else None,
+    )
+
+
+# --- the controller ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FailsafeEpisode:
+    """One stay in failsafe; times in s since the run started, ``exit_s`` None if never left."""
+
+    enter_s: float
+    exit_s: float | None
+    duration_s: float
+    reason: str
+
+
+@dataclass(frozen=True)
+class Failsafe:
+    """``failsafe_enter`` events and the time spent in failsafe (s).
+
+    An episode still open when the log ends is counted up to the last message
+    (``open_at_end``).
+    """
+
+    events: int
+    total_s: float
+    open_at_end: bool
+    episodes: list[FailsafeEpisode]
+
+
+@dataclass(frozen=True)
+class ControllerFigures:
+    """The controller as the plant saw it.
+
+    ``rate_hz``: commands per second (``command_message`` frames received).
+    ``interarrival``: gaps between them (ms); ``jitter_std_ms`` is their standard
+    deviation and ``jitter_p99_ms`` the 99th percentile of |gap - median gap|.
+    ``arm_to_first_command_ms``: from the first ``arm`` event to the first command
+    received at or after it.
+    """
+
+    command_message: str | None
+    commands: int
+    rate_hz: float | None
+    interarrival: Distribution
+    jitter_std_ms: float | None
+    jitter_p99_ms: float | None
+    arm_s: float | None
+    arm_to_first_command_ms: float | None
+    failsafe: Failsafe
+
+
+def failsafe_figures(contents: RunLogContents) -> Failsafe:
+    start = run_start_ns(contents) or 0
+    times = _all_log_times(contents)
+    end = int(times.max()) if times.size else start
+    episodes: list[FailsafeEpisode] = []
+    entered: EventRecord | None = None
+    count = 0
+    for event in sorted(contents.events, key=lambda e: e.log_time_ns):
+        if event.kind == "failsafe_enter":
+            count += 1
+            entered = entered or event  # re-entering while in failsafe extends the episode
+        elif event.kind == "failsafe_exit" and entered is not None:
+            episodes.append(FailsafeEpisode(
+                enter_s=(entered.log_time_ns - start) / NS_PER_S, exit_s=(event.log_time_ns - start) / NS_PER_S,
+                duration_s=(event.log_time_ns - entered.log_time_ns) / NS_PER_S, reason=entered.message))
+            entered = None
+    if entered is not None:
+        episodes.append(FailsafeEpisode(
+            enter_s=(entered.log_time_ns - start) / NS_PER_S, exit_s=None,
+            duration_s=(end - entered.log_time_ns) / NS_PER_S, reason=entered.message))
+    return Failsafe(events=count, total_s=sum(e.duration_s for e in episodes),
+                    open_at_end=entered is not None, episodes=episodes)
+
+
+def controller_figures(contents: RunLogContents) -> ControllerFigures:
+    received = contents.frames["controller_to_plant"]
+    present = {f.msg_name for f in received}
+    message = next((m for m in COMMAND_MESSAGES if m in present), None)
+    times = np.sort(np.asarray([f.log_time_ns for f in received if f.msg_name == message], dtype=np.int64))
+    gaps_ms = np.diff(times) / NS_PER_MS
+    interarrival = distribution(gaps_ms, "ms")
+    jitter_p99 = float(np.percentile(np.abs(gaps_ms - np.median(gaps_ms)), 99)) if gaps_ms.size else None
+    start = run_start_ns(contents) or 0
+    arm = next((e for e in sorted(contents.events, key=lambda e: e.log_time_ns) if e.kind == "arm"), None)
+    arm_to_first = None
+    if arm is not None:
+        after = times[times >= arm.log_time_ns]
+        if after.size:
+            arm_to_first = float(after[0] - arm.log_time_ns) / NS_PER_MS
+        else:  # commands not logged as frames: the loop's own marker still tells
+            first = [e.log_time_ns for e in contents.events
+                     if e.kind == "first_command" and e.log_time_ns >= arm.log_time_ns]
+            arm_to_first = float(min(first) - arm.log_time_ns) / NS_PER_MS if first else None
+    return ControllerFigures(
+        command_message=message,
+        commands=int(times.size),
+        rate_hz=_rate(times.tolist()),
+        interarrival=interarrival,
+        jitter_std_ms=interarrival.std,
+        jitter_p99_ms=jitter_p99,
+        arm_s=(arm.log_time_ns - start) / NS_PER_S if arm is not None else None,
+        arm_to_first_command_ms=arm_to_first,
+        failsafe=failsafe_figures(contents),
+    )
+
+
+# --- control quality -----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MetricComparison:
+    """One scenario metric beside its reference value; ``difference`` = value - reference."""
+
+    key: str
+    value: float | None
+    reference: float | None
+    difference: float | None
+
+
+@dataclass(frozen=True)
+class ControlQuality:
+    """How well the loop controlled the plant, from ``/plant/state``.
+
+    ``pitch_rms_deg``: RMS of pitch - set-point (deg). The set-point is 0 unless the
+    metadata key ``pitch_setpoint_deg`` sets it, and any event whose fields carry
+    ``pitch_setpoint_deg`` changes it from that event on (``pitch_setpoint_source`` says
+    which applied; ``pitch_setpoint_deg`` is the last value). ``scenario_metrics`` are
+    :func:`hil.metrics.scenario_metrics` (keys :data:`hil.metrics.METRIC_KEYS`).
+    """
+
+    samples: int
+    pitch_setpoint_deg: float
+    pitch_setpoint_source: str
+    pitch_rms_deg: float | None
+    pitch_abs_error_max_deg: float | None
+    scenario_metrics: dict[str, float | None]
+    reference: dict[str, float]
+    reference_source: str
+    comparison: list[MetricComparison]
+
+
+def _pitch_setpoints(contents: RunLogContents) -> tuple[np.ndarray, float, str]:
+    initial = _metadata_float(contents.metadata, "pitch_setpoint_deg")
+    source = "metadata" if initial is not None else "default"
+    changes = sorted((e.log_time_ns, float(e.fields["pitch_setpoint_deg"])) for e in contents.events
+                     if isinstance(e.fields.get("pitch_setpoint_deg"), (int, float))
+                     and not isinstance(e.fields.get("pitch_setpoint_deg"), bool))
+    values = [0.0 if initial is None else initial] + [v for _, v in changes]
+    change_times = np.asarray([t for t, _ in changes], dtype=np.int64)
+    # Index of the change in force at each state: 0 = the initial value.
+    index = np.searchsorted(change_times, contents.states.log_time_ns, side="right")
+    if changes:
+        source = "events" if source == "default" else "metadata+events"
+    return np.asarray(values)[index], values[-1], source
+
+
+def _reference(contents: RunLogContents, reference: Mapping[str, Any] | None) -> tuple[dict[str, float], str]:
+    if reference is not None:
+        raw, source = reference, "argument"
+    else:
+        text = contents.metadata.get("reference_json")
+        if not text:
+            return {}, "none"
+        try:
+            raw = json.loads(text)
+        except ValueError:
+            return {}, "metadata reference_json is not JSON"
+        if not isinstance(raw, dict):
+            return {}, "metadata reference_json is not an object"
+        source = "metadata"
+    clean = {str(k): float(v) for k, v in raw.items()
+             if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    return clean, source
+
+
+def control_quality(contents: RunLogContents, reference: Mapping[str, Any] | None = None) -> ControlQuality:
+    states = contents.states
+    setpoint, last_setpoint, source = _pitch_setpoints(contents)
+    ref, ref_source = _reference(contents, reference)
+    metrics: dict[str, float | None] = {}
+    rms = error_max = None
+    if len(states):
+        error = np.degrees(states.eta[:, 4]) - setpoint
+        error = error[np.isfinite(error)]
+        if error.size:
+            rms, error_max = float(np.sqrt(np.mean(error ** 2))), float(np.abs(error).max())
+        metrics = scenario_metrics(states.sim_time_s, states.eta, states.nu)
+    comparison = []
+    for key in dict.fromkeys([*metrics, *ref]):
+        value, wanted = metrics.get(key), ref.get(key)
+        comparison.append(MetricComparison(
+            key=key, value=value, reference=wanted,
+            difference=value - wanted if value is not None and wanted is not None else None))
+    return ControlQuality(
+        samples=len(states), pitch_setpoint_deg=last_setpoint, pitch_setpoint_source=source,
+        pitch_rms_deg=rms, pitch_abs_error_max_deg=error_max, scenario_metrics=metrics,
+        reference=ref, reference_source=ref_source, comparison=comparison,
+    )
+
+
+# --- all of it -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReportFigures:
+    """Every figure of the report; :func:`as_summary` gives the ``summary.json`` dict."""
+
+    log: LogStatus
+    run: RunDescription
+    timing: StepTimingFigures
+    round_trip: RoundTrip
+    link: LinkFigures
+    controller: ControllerFigures
+    control: ControlQuality
+
+
+def summarize(contents: RunLogContents, *, log_path: str,
+              reference: Mapping[str, Any] | None = None) -> ReportFigures:
+    """All figures of one run log; ``reference`` overrides the metadata's ``reference_json``."""
+    return ReportFigures(
+        log=log_status(contents, log_path),
+        run=run_description(contents.metadata),
+        timing=step_timing_figures(contents),
+        round_trip=round_trip_figures(contents),
+        link=link_figures(contents),
+        controller=controller_figures(contents),
+        control=control_quality(contents, reference),
+    )
+
+
+def json_ready(value: Any) -> Any:
+    """``value`` with NaN/inf as None and numpy types as Python ones (strict-JSON-safe)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return json_ready(value.item())
+    if isinstance(value, Mapping):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [json_ready(v) for v in value]
+    return value
+
+
+def as_summary(figures: ReportFigures) -> dict[str, Any]:
+    """The ``summary.json`` dict: every figure, keys as the dataclass fields, NaN-free."""
+    return json_ready(dataclasses.asdict(figures))
