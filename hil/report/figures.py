@@ -105,9 +105,10 @@ def histogram(values: np.ndarray, unit: str, *, bins: int = HISTOGRAM_BINS) -> H
     if values.size == 0:
         return Histogram(unit=unit, edges=[], counts=[], overflow=0)
     low, high = float(values.min()), float(np.percentile(values, 99.9))
-    # A constant quantity still gets a bin of a sensible width around it.
-    span = high - low if high > low else max(abs(low) * 1e-3, 1e-6)
-    step = _nice_step(span / bins)
+    if high <= low:  # a constant quantity: centre it in a window of 1 % of its size
+        half = max(abs(low) * 5e-3, 1e-6)
+        low, high = low - half, high + half
+    step = _nice_step((high - low) / bins)
     start = math.floor(low / step) * step
     count = bins
     while start + count * step < high:  # the floor above can leave the top short by a bin

@@ -1,0 +1,117 @@
+"""CLI for the bench: `hil plant`, `hil firmware`, `hil loopback`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _scenario_args(p) -> None:
+    p.add_argument("--scenario", default="surge", help="hover, heave, surge, or a scenario YAML path")
+    p.add_argument("--vehicle", help="override the scenario's vehicle")
+    p.add_argument("--profile", choices=("px4", "ardusub"), default="px4")
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="lockstep")
+
+
+def cmd_plant(args) -> int:
+    from hil.plant_node import PlantNode, PlantNodeOptions
+    from hil.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.vehicle)
+    node = PlantNode(PlantNodeOptions(
+        scenario=scenario, profile=args.profile, link=args.link, clock=args.clock, log_path=Path(args.log),
+        failsafe_timeout_s=args.failsafe_timeout, wait_for_controller_s=args.wait_for_controller,
+        duration_s=args.duration, cpu=args.cpu, fifo_priority=args.fifo_priority,
+        ready_file=Path(args.ready_file) if args.ready_file else None, progress=args.progress))
+    summary = node.run()
+    if args.summary_file:
+        Path(args.summary_file).write_text(json.dumps(summary))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"plant: {summary['status']}, {summary['steps']} steps, log {summary['log']}")
+    return 0 if summary["status"] in ("ok", "stopped") else 3
+
+
+def cmd_firmware(args) -> int:
+    from firmware_sim.board import BoardOptions, FirmwareBoard
+    from hil.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, args.vehicle)
+    board = FirmwareBoard(BoardOptions(scenario=scenario, profile=args.profile, link=args.link, clock=args.clock,
+                                       rate_hz=args.rate, auto_arm=args.arm, answer_delay_s=args.answer_delay,
+                                       cpu=args.cpu))
+    return board.run()
+
+
+def cmd_loopback(args) -> int:
+    from hil.loopback import LoopbackError, LoopbackOptions, format_summary, run_loopback
+
+    try:
+        summary = run_loopback(LoopbackOptions(
+            scenario=args.scenario, profile=args.profile, link=args.link, clock=args.clock,
+            out_dir=Path(args.out), vehicle=args.vehicle, baud=args.baud, wire_time=args.wire_time,
+            failsafe_timeout_s=args.failsafe_timeout, duration_s=args.duration,
+            progress=not args.json and sys.stderr.isatty()))
+    except LoopbackError as exc:
+        print(f"hil loopback: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("hil loopback: interrupted; both processes stopped, log closed", file=sys.stderr)
+        return 130
+    if args.report:
+        from hil.report import make_report
+        result = make_report(summary["log"], Path(args.out) / f"{Path(summary['log']).stem}_report")
+        summary["report_html"] = str(result.html_path)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+        if args.report:
+            print(f"  report: {summary['report_html']}")
+    return 0 if summary["status"] == "ok" else 3
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plant", help="run the plant only, against a board or controller on a link")
+    _scenario_args(p)
+    p.add_argument("--link", default="udpin:127.0.0.1:14560",
+                   help="connection string: udpin:, udpout:, tcpin:, tcp:, serial:DEV:BAUD, pty: (README)")
+    p.add_argument("--log", default="run.mcap", help="MCAP log path")
+    p.add_argument("--failsafe-timeout", type=float, default=0.5, help="s without commands before neutral thrust")
+    p.add_argument("--wait-for-controller", type=float, default=30.0, help="s to wait for a first command (0: forever)")
+    p.add_argument("--duration", type=float, help="s of scenario after the first command (0: until stopped)")
+    p.add_argument("--cpu", type=int, help="pin the plant to this CPU")
+    p.add_argument("--fifo-priority", type=int, help="ask for SCHED_FIFO at this priority (needs privileges)")
+    p.add_argument("--ready-file", help=argparse_hidden())
+    p.add_argument("--summary-file", help="write the run summary JSON here")
+    p.add_argument("--progress", action="store_true", help="show sim time on stderr")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=cmd_plant)
+
+    p = sub.add_parser("firmware", help="run the reference firmware only (firmware_sim), as a board would")
+    _scenario_args(p)
+    p.add_argument("--link", default="udpout:127.0.0.1:14560", help="connection string (README)")
+    p.add_argument("--rate", type=float, help="control loop rate in real time (Hz); default: the controller's")
+    p.add_argument("--arm", action="store_true", help="arm at start-up (else wait for MAV_CMD_COMPONENT_ARM_DISARM)")
+    p.add_argument("--answer-delay", type=float, default=0.0, help="answer every tick this many s late (testing)")
+    p.add_argument("--cpu", type=int, help="pin the firmware to this CPU")
+    p.set_defaults(func=cmd_firmware)
+
+    p = sub.add_parser("loopback", help="plant + firmware_sim as two processes over UDP or a pty pair")
+    _scenario_args(p)
+    p.add_argument("--link", choices=("udp", "serial"), default="udp")
+    p.add_argument("--out", default="out", help="folder for the log, summary and report")
+    p.add_argument("--baud", type=int, default=921600, help="serial: the baud rate of the pty pair")
+    p.add_argument("--wire-time", action="store_true", help="serial: emulate the baud's line time (8N1)")
+    p.add_argument("--failsafe-timeout", type=float, default=0.5)
+    p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+    p.add_argument("--report", action="store_true", help="also write the HTML timing report")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=cmd_loopback)
+
+
+def argparse_hidden():
+    import argparse
+    return argparse.SUPPRESS

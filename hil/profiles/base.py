@@ -1,0 +1,256 @@
+"""What a controller profile is: the messages each side of the bench speaks, and their rules.
+
+A *plant profile* turns one plant step (true state + sensor readings) into the MAVLink
+messages a given flight stack expects, and turns that stack's actuator message back into
+a validated :class:`ThrusterCommand`. A *controller profile* is the mirror image used by
+the reference firmware (``firmware_sim``): it reads the sensor messages into a
+:class:`ControllerSensorView` and encodes the actuator message.
+
+Each step's sensor messages end with the profile's *tick* message; the controller answers
+each tick with one command that says which tick it answers (``answers_time_usec``), which
+is how the plant runs in lockstep.
+
+Frames and units: NED world, body FRD, SI unless a field name or the MAVLink definition
+says otherwise (the profiles convert at the wire).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from plant.sensors import SensorReadings
+
+PROFILE_NAMES = ("px4", "ardusub")
+
+INT16 = (-32768, 32767)
+UINT16 = (0, 65535)
+INT32 = (-(2**31), 2**31 - 1)
+UINT32 = (0, 2**32 - 1)
+
+
+@dataclass(frozen=True)
+class PlantTruth:
+    """The plant's true state at one step.
+
+    time_usec: simulation time, us (the plant's clock; PX4 SITL adopts it as its own).
+    eta: [x, y, z, phi, theta, psi], NED position m, ZYX Euler angles rad.
+    nu: [u, v, w, p, q, r], body FRD velocity m/s and angular rate rad/s.
+    nu_dot: d(nu)/dt, body FRD, m/s^2 and rad/s^2.
+    """
+
+    time_usec: int
+    eta: np.ndarray
+    nu: np.ndarray
+    nu_dot: np.ndarray
+
+
+@dataclass(frozen=True)
+class ThrusterCommand:
+    """One actuator message from the controller, validated by the plant profile.
+
+    answers_time_usec: the sensor time (us, as the profile carries it on the wire) this
+        command answers, for lockstep matching; None if the profile cannot tell.
+    channel_values: normalised -1..1 per output channel (0-based), after validation.
+    armed: what the message says about arming (see each profile for how reliable that is).
+    rejected_reason: set when the message was invalid: the command must not be applied
+        (channel_values are then all 0.0, neutral, in case someone applies it anyway).
+    clamped_channels: how many used channels were clamped into range.
+    flags: HIL_ACTUATOR_CONTROLS.flags as received (PX4 only; recorded, never
+        interpreted as arming: SITL uses bit 0 for lockstep, a real board marks motors).
+    """
+
+    answers_time_usec: int | None
+    channel_values: tuple[float, ...]
+    armed: bool
+    rejected_reason: str | None = None
+    clamped_channels: int = 0
+    flags: int = 0
+
+
+@dataclass
+class ControllerSensorView:
+    """What the reference firmware knows after the sensor messages of one step.
+
+    time_usec: the tick's time, us, as the profile carries it (ArduSub: ms resolution).
+    roll/pitch/yaw_rad: ZYX Euler angles, body -> NED, rad. p, q, r: body FRD rates, rad/s.
+    depth_m: positive down, m, from pressure. accel: specific force, body FRD, m/s^2.
+    have_*: whether that quantity has been received at least once.
+    """
+
+    time_usec: int = 0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    yaw_rad: float = 0.0
+    p: float = 0.0
+    q: float = 0.0
+    r: float = 0.0
+    depth_m: float = 0.0
+    accel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    have_attitude: bool = False
+    have_rates: bool = False
+    have_depth: bool = False
+    have_accel: bool = False
+
+
+@runtime_checkable
+class PlantProfile(Protocol):
+    """The plant's side of a profile."""
+
+    name: str
+    default_rate_hz: float
+
+    def sensor_messages(self, mav: Any, truth: PlantTruth, readings: SensorReadings) -> list[Any]:
+        """pymavlink messages to send this step, the tick message LAST."""
+        ...
+
+    def command_from(self, msg: Any) -> ThrusterCommand | None:
+        """The validated command in ``msg``; None if ``msg`` is not this profile's command."""
+        ...
+
+    def expected_answer_time_usec(self, tick_time_usec: int) -> int:
+        """The ``answers_time_usec`` a command answering the tick at ``tick_time_usec`` carries."""
+        ...
+
+
+@runtime_checkable
+class ControllerProfile(Protocol):
+    """The controller's (firmware_sim's) side of a profile."""
+
+    name: str
+
+    def update_view(self, msg: Any, view: ControllerSensorView) -> bool:
+        """Fill ``view`` from ``msg``; True if ``msg`` is this profile's tick."""
+        ...
+
+    def command_message(self, mav: Any, answers_time_usec: int, channel_values: Sequence[float],
+                        armed: bool) -> Any:
+        """The pymavlink actuator message answering the tick at ``answers_time_usec``."""
+        ...
+
+
+def saturate_int(value: float, limits: tuple[int, int]) -> tuple[int, bool]:
+    """Round ``value`` into an integer wire field; returns (int, whether it was changed).
+
+    Rule: NaN -> 0; +-inf and out-of-range values -> the nearest limit. pymavlink would
+    raise struct.error (or ValueError for NaN) instead, killing the step.
+    """
+    lo, hi = limits
+    v = float(value)
+    if math.isnan(v):
+        return 0, True
+    if math.isinf(v):
+        return (hi if v > 0 else lo), True
+    rounded = int(round(v))
+    if rounded < lo or rounded > hi:
+        return (lo if rounded < lo else hi), True
+    return rounded, False
+
+
+class IntFieldEncoder:
+    """Saturates integer fields for one profile and counts how often it had to (``saturated``)."""
+
+    def __init__(self) -> None:
+        self.saturated = 0
+
+    def __call__(self, value: float, limits: tuple[int, int]) -> int:
+        result, changed = saturate_int(value, limits)
+        self.saturated += changed
+        return result
+
+
+def validate_channels(values: Sequence[float], used_channels: frozenset[int] | None
+                      ) -> tuple[tuple[float, ...], int, str | None]:
+    """Check normalised channel values; returns (values, clamped count, rejection reason).
+
+    Used channels (``used_channels``; None = every channel): a non-finite value rejects
+    the whole message; values outside [-1, 1] are clamped and counted. Other channels
+    drive nothing, so they are only made safe (non-finite -> 0.0, clamped) and never
+    reject or count.
+    """
+    out: list[float] = []
+    clamped = 0
+    for i, raw in enumerate(values):
+        v = float(raw)
+        used = used_channels is None or i in used_channels
+        if not math.isfinite(v):
+            if used:
+                return tuple(0.0 for _ in values), 0, f"channel {i + 1} is {v} (not finite)"
+            v = 0.0
+        if v > 1.0 or v < -1.0:
+            v = 1.0 if v > 1.0 else -1.0
+            clamped += used
+        out.append(v)
+    return tuple(out), clamped, None
+
+
+# --- messages both profiles send ---------------------------------------------------------
+
+def heartbeat_message(mav: Any, role: str, armed: bool) -> Any:
+    """A HEARTBEAT for the plant (``role="plant"``) or the reference firmware (``"controller"``).
+
+    Plant: MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_INVALID (it is not an autopilot), base_mode 0.
+    Controller: MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_GENERIC, base_mode CUSTOM_MODE_ENABLED
+    plus SAFETY_ARMED when armed. Both report MAV_STATE_ACTIVE.
+    """
+    if role == "plant":
+        return mav.heartbeat_encode(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_INVALID,
+                                    0, 0, mavlink2.MAV_STATE_ACTIVE)
+    if role == "controller":
+        base_mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if armed:
+            base_mode |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        return mav.heartbeat_encode(mavlink2.MAV_TYPE_SUBMARINE, mavlink2.MAV_AUTOPILOT_GENERIC,
+                                    base_mode, 0, mavlink2.MAV_STATE_ACTIVE)
+    raise ValueError(f"heartbeat role must be 'plant' or 'controller', got {role!r}")
+
+
+def heartbeat_armed(msg: Any) -> bool | None:
+    """The arm state a controller's HEARTBEAT reports (base_mode SAFETY_ARMED).
+
+    None if ``msg`` is not a HEARTBEAT or comes from something that is not an autopilot
+    (MAV_AUTOPILOT_INVALID: a GCS, or another plant). This, not SERVO_OUTPUT_RAW, is
+    ArduSub's real arm state.
+    """
+    if msg.get_type() != "HEARTBEAT" or msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+        return None
+    return bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def timesync_reply(mav: Any, msg: Any, now_ns: int) -> Any | None:
+    """The answer to a TIMESYNC request, or None if ``msg`` is not a request.
+
+    A request has tc1 == 0; the answer carries tc1 = our time ``now_ns`` (ns, any epoch:
+    only offsets matter) and ts1 echoed unchanged. pymavlink 2.4.50's TIMESYNC has only
+    tc1/ts1 (no target_system/target_component), so the answer cannot address the requester.
+    """
+    if msg.get_type() != "TIMESYNC" or msg.tc1 != 0:
+        return None
+    return mav.timesync_encode(int(now_ns), msg.ts1)
+
+
+def get_plant_profile(name: str, **options: Any) -> PlantProfile:
+    """The plant side of profile ``name`` ("px4" or "ardusub"); options go to its constructor."""
+    from hil.profiles.ardusub import ArduSubPlantProfile
+    from hil.profiles.px4 import Px4PlantProfile
+
+    choices = {"px4": Px4PlantProfile, "ardusub": ArduSubPlantProfile}
+    if name not in choices:
+        raise ValueError(f"unknown controller profile {name!r}; choose one of {list(PROFILE_NAMES)}")
+    return choices[name](**options)
+
+
+def get_controller_profile(name: str, **options: Any) -> ControllerProfile:
+    """The controller side of profile ``name`` ("px4" or "ardusub"); options go to its constructor."""
+    from hil.profiles.ardusub import ArduSubControllerProfile
+    from hil.profiles.px4 import Px4ControllerProfile
+
+    choices = {"px4": Px4ControllerProfile, "ardusub": ArduSubControllerProfile}
+    if name not in choices:
+        raise ValueError(f"unknown controller profile {name!r}; choose one of {list(PROFILE_NAMES)}")
+    return choices[name](**options)

@@ -1,0 +1,264 @@
+"""PX4 profile: HIL_SENSOR lockstep, as PX4's ``simulator_mavlink`` (SITL) and HITL expect.
+
+Plant -> PX4, each step, in this order (HIL_SENSOR last: it is the tick):
+
+* HIL_STATE_QUATERNION (#115): ground truth. SITL only publishes it as ``*_groundtruth``
+  topics; in HITL (SYS_HITL=1) PX4 would publish it as vehicle_attitude/position directly
+  and fight EKF2, so pass ``send_ground_truth=False`` for a real board.
+* VISION_POSITION_ESTIMATE (#102): NED position and attitude for EKF2's external-vision
+  fusion. Chosen over ODOMETRY (#331) because it is what PX4's own BlueROV2 Heavy SITL
+  model sends (gazebo-classic ``uuv_bluerov2_heavy``: ``send_vision_estimation true``,
+  ``send_odometry false``): an underwater vehicle has no GPS, and this keeps the EKF2
+  configuration of the stock UUV airframe valid. Covariance[0] = NaN ("unknown", per the
+  message definition), so EKF2 uses its EKF2_EVP/EVA noise parameters.
+* HIL_SENSOR (#107, id 0): IMU, magnetometer and pressure; its ``time_usec`` becomes PX4
+  SITL's clock. ``fields_updated`` marks what is fresh: accel/gyro/mag bits 0-8 when the
+  IMU was sampled, baro bits 9, 11, 12 when the pressure sensor was (PX4 needs all bits
+  of a group); diff pressure (bit 10) never.
+
+PX4 -> plant: HIL_ACTUATOR_CONTROLS (#93). ``controls[i]`` is output i (MAIN i+1 in
+SITL, HIL_ACT_FUNC i+1 on a board), normalised -1..1 for the BlueROV2's reversible
+motors. ``time_usec`` in SITL echoes the lockstep clock, i.e. the HIL_SENSOR time it
+answers; on a real board it is the board's own clock, so HITL runs realtime, not lockstep.
+
+Validation of HIL_ACTUATOR_CONTROLS (channels checked = ``used_channels``, None = all 16):
+a NaN/inf control rejects the whole message (PX4 never sends NaN for a motor, so such a
+message is corrupt); a value outside [-1, 1] is clamped to it and counted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from hil.profiles.base import (
+    INT16,
+    INT32,
+    ControllerSensorView,
+    IntFieldEncoder,
+    PlantTruth,
+    ThrusterCommand,
+    validate_channels,
+)
+from plant.kinematics import euler_to_quaternion, quaternion_to_euler, rotation_matrix
+from plant.sensors import SensorReadings, true_specific_force
+
+N_CONTROLS = 16
+EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH, used by its map projection
+STANDARD_GRAVITY_M_S2 = 9.80665  # 1 G, for the mG fields (PX4's CONSTANTS_ONE_G)
+
+# HIL_SENSOR fields_updated groups, as PX4's SensorSource enum tests them (all bits of a group).
+FIELDS_ACCEL = 0b111
+FIELDS_GYRO = 0b111000
+FIELDS_MAG = 0b111000000
+FIELDS_BARO = (1 << 9) | (1 << 11) | (1 << 12)  # abs_pressure, pressure_alt, temperature
+FIELDS_IMU = FIELDS_ACCEL | FIELDS_GYRO | FIELDS_MAG
+FIELD_ABS_PRESSURE = 1 << 9
+
+MODE_CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1: PX4 always sets it
+MODE_ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+FLAG_LOCKSTEP = mavlink2.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP  # 1, SITL only
+
+
+def _nonfinite(*values: float) -> int:
+    return sum(not math.isfinite(float(v)) for v in values)
+
+
+class Px4PlantProfile:
+    """The plant's side of the PX4 profile (see the module docstring).
+
+    home_lat_deg, home_lon_deg, home_alt_m: WGS84 position of the NED origin; positions
+        are offset from it with a flat-earth (equirectangular) approximation, good to
+        centimetres over the few hundred metres a bench run covers.
+    gravity_m_s2: for the ground-truth specific force (use the vehicle's value).
+    send_ground_truth: send HIL_STATE_QUATERNION (SITL: yes; HITL on a board: no).
+    used_channels: 0-based control indices that drive thrusters and are validated
+        (e.g. ``ChannelMap.used_channels``); None = all 16.
+
+    Counters: ``saturated_fields`` (integer wire fields saturated, NaN -> 0),
+    ``nonfinite_sent`` (non-finite float fields sent as they are: MAVLink floats carry
+    NaN, and hiding a diverged plant would be worse), ``rejected_commands``,
+    ``clamped_values``.
+    """
+
+    name = "px4"
+    default_rate_hz = 250.0  # PX4 SITL integrates the IMU at 250 Hz (IMU_INTEG_RATE)
+
+    def __init__(self, *, home_lat_deg: float = 47.397742, home_lon_deg: float = 8.545594,
+                 home_alt_m: float = 0.0, gravity_m_s2: float = 9.81, send_ground_truth: bool = True,
+                 used_channels: Iterable[int] | None = None) -> None:
+        self.home_lat_deg = float(home_lat_deg)
+        self.home_lon_deg = float(home_lon_deg)
+        self.home_alt_m = float(home_alt_m)
+        self.gravity_m_s2 = float(gravity_m_s2)
+        self.send_ground_truth = bool(send_ground_truth)
+        self.used_channels = None if used_channels is None else frozenset(used_channels)
+        self._int = IntFieldEncoder()
+        self.nonfinite_sent = 0
+        self.rejected_commands = 0
+        self.clamped_values = 0
+
+    @property
+    def saturated_fields(self) -> int:
+        return self._int.saturated
+
+    # --- sensors ---------------------------------------------------------------------------
+
+    def sensor_messages(self, mav: Any, truth: PlantTruth, readings: SensorReadings) -> list[Any]:
+        """[HIL_STATE_QUATERNION,] VISION_POSITION_ESTIMATE, HIL_SENSOR (the tick, last)."""
+        messages = []
+        if self.send_ground_truth:
+            messages.append(self.ground_truth_message(mav, truth))
+        x, y, z, phi, theta, psi = (float(v) for v in truth.eta)
+        self.nonfinite_sent += _nonfinite(x, y, z, phi, theta, psi)
+        covariance = [math.nan] + [0.0] * 20  # NaN first = unknown: EKF2 uses its parameters
+        messages.append(mav.vision_position_estimate_encode(truth.time_usec, x, y, z, phi, theta, psi,
+                                                            covariance, 0))
+        messages.append(self.hil_sensor_message(mav, truth.time_usec, readings))
+        return messages
+
+    def ground_truth_message(self, mav: Any, truth: PlantTruth) -> Any:
+        """HIL_STATE_QUATERNION from the true state (lat/lon degE7, alt mm, cm/s, mG)."""
+        eta, nu = np.asarray(truth.eta, dtype=float), np.asarray(truth.nu, dtype=float)
+        i = self._int
+        quaternion = [float(v) for v in euler_to_quaternion(eta[3], eta[4], eta[5])]
+        rates = [float(v) for v in nu[3:6]]
+        self.nonfinite_sent += _nonfinite(*quaternion, *rates)
+        north, east, down = eta[0], eta[1], eta[2]
+        lat_deg = self.home_lat_deg + math.degrees(north / EARTH_RADIUS_M)
+        lon_deg = self.home_lon_deg + math.degrees(
+            east / (EARTH_RADIUS_M * math.cos(math.radians(self.home_lat_deg))))
+        velocity_ned = rotation_matrix(eta[3], eta[4], eta[5]) @ nu[0:3]
+        specific_force = true_specific_force(eta, nu, np.asarray(truth.nu_dot, dtype=float),
+                                             self.gravity_m_s2)
+        acc_mg = [i(v / STANDARD_GRAVITY_M_S2 * 1000.0, INT16) for v in specific_force]
+        return mav.hil_state_quaternion_encode(
+            truth.time_usec, quaternion, *rates,
+            i(lat_deg * 1e7, INT32), i(lon_deg * 1e7, INT32),
+            i((self.home_alt_m - down) * 1000.0, INT32),
+            *(i(v * 100.0, INT16) for v in velocity_ned),
+            0, 0,  # ind_airspeed, true_airspeed: no air under water
+            *acc_mg,
+        )
+
+    def hil_sensor_message(self, mav: Any, time_usec: int, readings: SensorReadings) -> Any:
+        """HIL_SENSOR id 0 (m/s^2, rad/s, gauss, hPa, m, degC) with fields_updated bits."""
+        fields = (FIELDS_IMU if readings.fresh_imu else 0) | (FIELDS_BARO if readings.fresh_pressure else 0)
+        accel = [float(v) for v in readings.accel_m_s2]
+        gyro = [float(v) for v in readings.gyro_rad_s]
+        mag = [float(v) for v in readings.mag_gauss]
+        abs_pressure_hPa = float(readings.abs_pressure_Pa) / 100.0
+        pressure_alt_m = -float(readings.depth_m)  # altitude above the surface: negative under water
+        temperature = float(readings.temperature_C)
+        self.nonfinite_sent += _nonfinite(*accel, *gyro, *mag, abs_pressure_hPa, pressure_alt_m, temperature)
+        return mav.hil_sensor_encode(time_usec, *accel, *gyro, *mag, abs_pressure_hPa, 0.0,
+                                     pressure_alt_m, temperature, fields, 0)
+
+    def expected_answer_time_usec(self, tick_time_usec: int) -> int:
+        """PX4 SITL answers with the HIL_SENSOR time itself (its lockstep clock)."""
+        return int(tick_time_usec)
+
+    # --- commands --------------------------------------------------------------------------
+
+    def command_from(self, msg: Any) -> ThrusterCommand | None:
+        """HIL_ACTUATOR_CONTROLS -> ThrusterCommand (16 channels); None for other messages."""
+        if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
+            return None
+        values, clamped, reason = validate_channels(msg.controls, self.used_channels)
+        armed = bool(msg.mode & MODE_ARMED)
+        if reason is not None:
+            self.rejected_commands += 1
+        self.clamped_values += clamped
+        return ThrusterCommand(answers_time_usec=int(msg.time_usec), channel_values=values,
+                               armed=armed, rejected_reason=reason, clamped_channels=clamped,
+                               flags=int(msg.flags))
+
+
+class Px4ControllerProfile:
+    """The reference firmware's side of the PX4 profile.
+
+    Reads HIL_STATE_QUATERNION (attitude, rates), VISION_POSITION_ESTIMATE (attitude,
+    when no ground truth is sent) and HIL_SENSOR (the tick: gyro rates override, accel,
+    depth from abs_pressure as (p - p_atm) / (rho g)). Non-finite values are ignored
+    (the view keeps its last value) and counted in ``ignored_values``.
+
+    water_density_kg_m3, gravity_m_s2, atmospheric_pressure_hPa: for depth from pressure.
+    """
+
+    name = "px4"
+
+    def __init__(self, *, water_density_kg_m3: float = 1025.0, gravity_m_s2: float = 9.81,
+                 atmospheric_pressure_hPa: float = 1013.25) -> None:
+        self.water_density_kg_m3 = float(water_density_kg_m3)
+        self.gravity_m_s2 = float(gravity_m_s2)
+        self.atmospheric_pressure_hPa = float(atmospheric_pressure_hPa)
+        self.ignored_values = 0
+        self.clamped_outputs = 0
+
+    def update_view(self, msg: Any, view: ControllerSensorView) -> bool:
+        """Fill ``view`` from one message; True for HIL_SENSOR id 0 (the tick)."""
+        kind = msg.get_type()
+        if kind == "HIL_STATE_QUATERNION":
+            q = [float(v) for v in msg.attitude_quaternion]
+            rates = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+            if self._finite(*q) and sum(v * v for v in q) > 0.5:  # a unit quaternion, roughly
+                view.roll_rad, view.pitch_rad, view.yaw_rad = quaternion_to_euler(*q)
+                view.have_attitude = True
+            if self._finite(*rates):
+                view.p, view.q, view.r = rates
+                view.have_rates = True
+            return False
+        if kind == "VISION_POSITION_ESTIMATE":
+            angles = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+            if self._finite(*angles):
+                view.roll_rad, view.pitch_rad, view.yaw_rad = angles
+                view.have_attitude = True
+            return False
+        if kind == "HIL_SENSOR":
+            fields = int(msg.fields_updated)
+            gyro = (float(msg.xgyro), float(msg.ygyro), float(msg.zgyro))
+            accel = (float(msg.xacc), float(msg.yacc), float(msg.zacc))
+            if fields & FIELDS_GYRO == FIELDS_GYRO and self._finite(*gyro):
+                view.p, view.q, view.r = gyro
+                view.have_rates = True
+            if fields & FIELDS_ACCEL == FIELDS_ACCEL and self._finite(*accel):
+                view.accel = accel
+                view.have_accel = True
+            if fields & FIELD_ABS_PRESSURE and self._finite(msg.abs_pressure):
+                view.depth_m = ((float(msg.abs_pressure) - self.atmospheric_pressure_hPa) * 100.0
+                                / (self.water_density_kg_m3 * self.gravity_m_s2))
+                view.have_depth = True
+            if msg.id != 0:  # PX4 only takes its clock from sensor id 0
+                return False
+            view.time_usec = int(msg.time_usec)
+            return True
+        return False
+
+    def command_message(self, mav: Any, answers_time_usec: int, channel_values: Sequence[float],
+                        armed: bool) -> Any:
+        """HIL_ACTUATOR_CONTROLS as PX4 SITL builds it: zeros when disarmed, mode 1|128, flags 1.
+
+        channel_values beyond the given ones are 0; NaN -> 0 and out-of-range values are
+        clamped to [-1, 1], counted in ``clamped_outputs``. More than 16 values: ValueError.
+        """
+        if len(channel_values) > N_CONTROLS:
+            raise ValueError(f"HIL_ACTUATOR_CONTROLS has {N_CONTROLS} controls, got {len(channel_values)} values")
+        controls = [0.0] * N_CONTROLS
+        if armed:
+            for k, raw in enumerate(channel_values):
+                v = float(raw)
+                safe = min(1.0, max(-1.0, v)) if math.isfinite(v) else 0.0
+                self.clamped_outputs += safe != v
+                controls[k] = safe
+        mode = MODE_CUSTOM | (MODE_ARMED if armed else 0)
+        return mav.hil_actuator_controls_encode(int(answers_time_usec), controls, mode, FLAG_LOCKSTEP)
+
+    def _finite(self, *values: float) -> bool:
+        if all(math.isfinite(float(v)) for v in values):
+            return True
+        self.ignored_values += 1
+        return False
