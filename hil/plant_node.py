@@ -89,8 +89,8 @@ class PlantNode:
         if not 50.0 <= 1.0 / self.dt <= 1000.0:
             raise ValueError(f"plant rate {1 / self.dt:g} Hz is outside 50-1000 Hz (scenario step_s {self.dt})")
         self.period_ns = int(round(self.dt * 1e9))
-        self.profile = get_plant_profile(options.profile)
         self.channel_map = options.channel_map or ChannelMap.identity(self.vehicle)
+        self.profile = get_plant_profile(options.profile, used_channels=self.channel_map.used_channels)
         self.plant = Plant(self.vehicle, scenario.initial_state)
         self.sensors = sensor_suite_for(scenario)
         self.watchdog = CommandWatchdog(options.failsafe_timeout_s)
@@ -165,7 +165,10 @@ class PlantNode:
             self._event("failsafe_enter", f"no command for {self.watchdog.silence_s(now_ns):.3f} s "
                         f"(timeout {self.options.failsafe_timeout_s} s): thrusters neutral")
         command = self.latest_command
-        if command is None or self.watchdog.in_failsafe or not command.armed:
+        # SERVO_OUTPUT_RAW has no arm flag: for ArduSub the HEARTBEAT's arm state rules.
+        armed = command is not None and (command.armed if self.options.profile == "px4" or
+                                         self.controller_armed is None else self.controller_armed)
+        if command is None or self.watchdog.in_failsafe or not armed:
             return [0.0] * len(self.vehicle.thrusters)
         return self.channel_map.thruster_inputs(command.channel_values, self.vehicle)
 

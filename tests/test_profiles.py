@@ -209,6 +209,25 @@ def test_px4_without_ground_truth_takes_attitude_from_vision() -> None:
     assert (view.roll_rad, view.pitch_rad, view.yaw_rad) == pytest.approx(f32(truth.eta[3:6]))
 
 
+def test_non_finite_sensor_values_are_sent_counted_and_ignored_by_the_controller() -> None:
+    truth = _truth()
+    readings = _readings(truth)
+    readings.gyro_rad_s = np.array([NAN, 0.0, 0.0])
+    readings.abs_pressure_Pa = math.inf
+    plant = Px4PlantProfile()
+    parsed = _over_the_wire(plant.sensor_messages(_mav(1), truth, readings))  # packs: floats carry NaN
+    assert plant.nonfinite_sent == 2  # xgyro and abs_pressure (depth_m itself is still finite)
+    controller = get_controller_profile("px4")
+    view, ticks = _feed(controller, parsed)
+    assert ticks[-1] is True
+    assert [view.p, view.q, view.r] == f32(truth.nu[3:6])  # ground-truth rates kept
+    assert view.have_depth is False
+    assert controller.ignored_values == 2
+    ardusub = ArduSubPlantProfile()
+    imu = _over_the_wire(ardusub.sensor_messages(_mav(1), truth, readings))[0]
+    assert imu.xgyro == 0 and ardusub.saturated_fields == 1  # NaN -> 0 in an int16 field
+
+
 # ------------------------------------------------------------------------ PX4 commands
 
 

@@ -280,6 +280,20 @@ def test_link_stats_channel_wins_over_sequence_numbers(tmp_path: Path):
     assert (back["bad_crc"], back["parse_errors"], back["bad_frames"]) == (2, 1, 3)
 
 
+def test_link_stats_event_of_the_plant_node_counts_the_receive_side(tmp_path: Path):
+    path = tmp_path / "event_stats.mcap"
+    with RunLog(path, metadata={}) as log:
+        log.event("link_stats", "link counters", frames_sent=10, bytes_sent=400, frames_received=9,
+                  bytes_received=300, lost_frames=1, bad_crc=0, parse_errors=0)
+        log.event("link_stats", "link counters", frames_sent=20, bytes_sent=800, frames_received=17,
+                  bytes_received=600, lost_frames=3, bad_crc=2, parse_errors=1)
+    link = make_report(path, tmp_path / "out").summary["link"]
+    back, out = link["directions"]["controller_to_plant"], link["directions"]["plant_to_controller"]
+    assert (back["lost_frames"], back["bad_crc"], back["parse_errors"]) == (3, 2, 1)
+    assert back["lost_frames_source"] == "link_stats" and out["lost_frames_source"] == "sequence"
+    assert link["lost_frames"] == 3 and link["bad_frames"] == 3
+
+
 def test_bad_frame_events_count_when_there_are_no_link_stats(tmp_path: Path):
     injected = write_px4_run(tmp_path / "bad.mcap", steps=200, bad_frames=4)
     link = make_report(injected.path, tmp_path / "out").summary["link"]

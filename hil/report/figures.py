@@ -425,11 +425,12 @@ def _sim_time_at(contents: RunLogContents, wall_ns: np.ndarray) -> np.ndarray:
 class LinkDirection:
     """Traffic one way, as logged.
 
-    ``lost_frames`` comes from ``/link/stats`` when the loop wrote it
-    (``lost_frames_source == "link_stats"``), else from sequence gaps per (sysid, compid)
+    ``lost_frames`` comes from the link counters when the loop wrote them (``/link/stats``
+    or a ``link_stats`` event, see :func:`last_link_stats`; ``lost_frames_source ==
+    "link_stats"``), else from sequence gaps per (sysid, compid)
     modulo 256 (``"sequence"``); ``sequence_lost_frames`` is always the latter. A repeated
     sequence number is a duplicate, not 255 lost frames. ``bad_crc``/``parse_errors`` are
-    None without ``/link/stats``; ``bad_frames`` is their sum, else the ``bad_frame``
+    None without link counters; ``bad_frames`` is their sum, else the ``bad_frame``
     events. ``utilisation`` = bytes x 10 bits (8N1) / (baud x link duration), serial only.
     """
 
@@ -516,8 +517,17 @@ def _rate(times_ns: Sequence[int]) -> float | None:
 
 
 def last_link_stats(contents: RunLogContents) -> dict[str, dict[str, Any]]:
-    """The last ``/link/stats`` record per direction (the counters are cumulative)."""
+    """The last link-counter record per direction (the counters are cumulative).
+
+    Two shapes are read: ``/link/stats`` messages with a ``direction`` field, and the
+    plant node's ``link_stats`` events, whose ``lost_frames``/``bad_crc``/``parse_errors``
+    are its receive side's counters (``controller_to_plant`` unless ``direction`` says
+    otherwise). The channel, being the more specific record, wins where both exist.
+    """
     latest: dict[str, dict[str, Any]] = {}
+    for event in sorted(contents.events, key=lambda e: e.log_time_ns):
+        if event.kind == "link_stats":
+            latest[str(event.fields.get("direction", "controller_to_plant"))] = event.fields
     for _, msg in contents.other.get(TOPIC_LINK_STATS, []):
         direction = msg.get("direction")
         if direction in DIRECTIONS:
