@@ -233,6 +233,8 @@ def bench_realtime(duration: float, out: Path) -> dict:
               f"p50 {g['lateness_ms']['p50']:.3f} / p99 {g['lateness_ms']['p99']:.3f} / max {g['lateness_ms']['max']:.3f} ms; "
               f"missed {g['missed']} ({100 * g['missed'] / max(1, g['steps']):.2f} %); "
               f"before engagement: {g['missed_before']} missed of {g['steps_before']} steps")
+    print("      (in real time the firmware runs its own 250 Hz clock on the newest sensors, so the round trip is "
+          "the link plus the phase between the two loops, 0-4 ms and nearly fixed for a run)")
     print(f"      report: {report.html_path}", flush=True)
     return row
 
@@ -333,7 +335,7 @@ def main(argv=None) -> int:
     # This bench's own processes add up to ~2 to the load average (lockstep spins both ends),
     # so the start figure and the other processes' CPU share are the honest contention signs.
     others = max([v.others_cpus for v in busy.values()] or [0.0])
-    if la[0] > 0.5 or others > 0.1:
+    if la[0] > 0.7 or others > 0.15:
         print(f"  NOTE: contended: 1-min load average {la[0]:.2f} before the bench started, other processes "
               f"used up to {others:.2f} CPUs (of {info['cores']}) during a section; p99/max tails and lockstep "
               "speed are pessimistic")

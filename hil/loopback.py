@@ -1,7 +1,8 @@
 """Loopback: plant and reference firmware as two OS processes over a real link.
 
 UDP: the plant binds udpin:127.0.0.1:<free port>, the firmware sends to it with
-udpout. Serial: the plant opens a pseudo-terminal pair and the firmware opens
+udpout. TCP: the plant is the server (as PX4 SITL's simulator on port 4560), the
+firmware connects as PX4 does. Serial: the plant opens a pseudo-terminal pair and the firmware opens
 the other end with pyserial, exactly as it would open /dev/ttyACM0.
 
 On a machine with two or more cores the plant is pinned to CPU 0 and the
@@ -68,8 +69,8 @@ def _stop(process: subprocess.Popen | None, timeout_s: float = 5.0) -> int | Non
 
 
 def run_loopback(o: LoopbackOptions) -> dict:
-    if o.link not in ("udp", "serial"):
-        raise LoopbackError(f"--link must be 'udp' or 'serial', got {o.link!r}")
+    if o.link not in ("udp", "serial", "tcp"):
+        raise LoopbackError(f"--link must be 'udp', 'serial' or 'tcp', got {o.link!r}")
     out = Path(o.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"{Path(o.scenario).stem}_{o.profile}_{o.link}_{o.clock}"
@@ -80,7 +81,7 @@ def run_loopback(o: LoopbackOptions) -> dict:
         stale.unlink(missing_ok=True)
     two_cores = (os.cpu_count() or 1) >= 2
     wire = "?wire=1" if o.wire_time else ""
-    plant_link = "udpin:127.0.0.1:0" if o.link == "udp" else f"pty:{o.baud}{wire}"
+    plant_link = {"udp": "udpin:127.0.0.1:0", "tcp": "tcpin:127.0.0.1:0", "serial": f"pty:{o.baud}{wire}"}[o.link]
     common = ["--scenario", o.scenario, "--profile", o.profile, "--clock", o.clock]
     if o.vehicle:
         common += ["--vehicle", o.vehicle]
@@ -96,9 +97,9 @@ def run_loopback(o: LoopbackOptions) -> dict:
         try:
             plant = subprocess.Popen(plant_cmd, stdout=plant_out, start_new_session=False)
             ready = _wait_for_file(ready_path, plant, 60.0, "the plant process")
-            if o.link == "udp":
+            if o.link in ("udp", "tcp"):
                 host, port = ready["local_address"][0], ready["local_address"][1]
-                firmware_link = f"udpout:{host}:{port}"
+                firmware_link = f"{'udpout' if o.link == 'udp' else 'tcp'}:{host}:{port}"
             else:
                 firmware_link = ready["peer_connection_string"]
             firmware_cmd = _hil("firmware", *common, "--link", firmware_link, "--arm",

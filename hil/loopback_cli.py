@@ -101,7 +101,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("loopback", help="plant + firmware_sim as two processes over UDP or a pty pair")
     _scenario_args(p)
-    p.add_argument("--link", choices=("udp", "serial"), default="udp")
+    p.add_argument("--link", choices=("udp", "serial", "tcp"), default="udp")
     p.add_argument("--out", default="out", help="folder for the log, summary and report")
     p.add_argument("--baud", type=int, default=921600, help="serial: the baud rate of the pty pair")
     p.add_argument("--wire-time", action="store_true", help="serial: emulate the baud's line time (8N1)")

@@ -250,6 +250,26 @@ def json_safe(value: Any) -> Any:
     return str(value)
 
 
+def _flat_fields_safe(fields: Mapping[str, Any]) -> dict[str, Any]:
+    """json_safe for a decoded MAVLink message: a flat dict of scalars and number lists.
+
+    Every frame goes through here, so the common case (all finite) costs one pass
+    with no recursion; PX4's VISION_POSITION_ESTIMATE always carries a NaN covariance.
+    """
+    out = {}
+    for key, value in fields.items():
+        if type(value) is float:
+            out[key] = value if math.isfinite(value) else json_safe(value)
+        elif type(value) is list:
+            out[key] = value if all(type(v) is int or (type(v) is float and math.isfinite(v)) for v in value) \
+                else json_safe(value)
+        elif value is None or type(value) in (int, str, bool):
+            out[key] = value
+        else:
+            out[key] = json_safe(value)
+    return out
+
+
 def _encode(obj: Mapping[str, Any]) -> bytes:
     # Fast path: the C encoder handles the common all-finite, plain-types message;
     # only messages with NaN, bytes or numpy values pay for the recursive clean-up.
@@ -404,7 +424,7 @@ class RunLog:
             "seq": seq,
             "sysid": sysid,
             "compid": compid,
-            "fields": None if fields is None else dict(fields),
+            "fields": None if fields is None else _flat_fields_safe(fields),
         }, log_time_ns=log_time_ns)
 
     def mavlink_message(self, direction: str, msg: Any, *, log_time_ns: int, link: str) -> None:

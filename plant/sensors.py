@@ -106,10 +106,11 @@ class SensorReadings:
 
 def true_specific_force(eta: np.ndarray, nu: np.ndarray, nu_dot: np.ndarray, gravity_m_s2: float) -> np.ndarray:
     """f = (v_dot + omega x v) - R^T [0, 0, g] at CO, body frame (m/s^2)."""
-    v, omega = nu[0:3], nu[3:6]
-    acceleration = nu_dot[0:3] + np.cross(omega, v)
+    u, v, w, p, q, r = (float(c) for c in nu)
+    # omega x v written out: np.cross costs ~15 us on 3-vectors, this ~1 us
+    coriolis = np.array([q * w - r * v, r * u - p * w, p * v - q * u])
     R = rotation_matrix(eta[3], eta[4], eta[5])
-    return acceleration - R.T @ np.array([0.0, 0.0, gravity_m_s2])
+    return np.asarray(nu_dot[0:3], dtype=float) + coriolis - gravity_m_s2 * R[2, :]
 
 
 def pressure_at_depth_Pa(depth_m: float, water_density_kg_m3: float, gravity_m_s2: float,

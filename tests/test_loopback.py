@@ -48,6 +48,15 @@ def test_lockstep_loopback_matches_offline_simulation(tmp_path, offline_surge, p
         assert abs(ours - offline) <= tolerance, f"{key}: loopback {ours} vs offline {offline}"
 
 
+def test_px4_over_tcp_with_the_plant_as_server_like_px4_sitl(tmp_path, offline_surge):
+    """PX4 SITL connects to its simulator as a TCP client; the plant is the tcpin server."""
+    s = loopback(tmp_path, "--scenario", "surge", "--clock", "lockstep", "--profile", "px4", "--link", "tcp",
+                 "--duration", "10")
+    assert s["status"] == "ok" and s["lockstep_timeouts"] == 0 and s["lost_frames"] == 0
+    assert s["metrics"]["pitch_max_deg"] == pytest.approx(offline_surge["pitch_max_deg"], rel=0.01)
+    assert s["messages"]["received_by_name"]["HIL_ACTUATOR_CONTROLS"] >= 2500
+
+
 def test_lockstep_loopback_repeats_exactly(tmp_path):
     first = loopback(tmp_path / "a", "--scenario", "heave", "--clock", "lockstep", "--duration", "10")
     second = loopback(tmp_path / "b", "--scenario", "heave", "--clock", "lockstep", "--duration", "10")
