@@ -1,9 +1,9 @@
 """Link impairments (delay, jitter, loss, bursts, duplicates, reordering, corruption, a
 bandwidth cap), per direction, seeded, acting on whole MAVLink frames.
 
-:class:`ImpairedLink` wraps any :class:`hil.links.Link`. Frames given to ``send()`` get the
-*outgoing* :class:`ImpairmentSpec`; bytes read by ``receive()`` are split into MAVLink
-frames first and each frame gets the *incoming* spec. What happens to one frame, in order:
+:class:`ImpairedLink` wraps any :class:`hil.links.Link`. Bytes given to ``send()`` and bytes read
+by ``receive()`` are split into MAVLink frames first (a ``send()`` may carry a batch of
+frames); each frame gets the *outgoing* or *incoming* :class:`ImpairmentSpec`. What happens to one frame, in order:
 
 1. **loss**: dropped with probability ``loss`` (independent per frame), or by the
    Gilbert-Elliott burst model (:class:`BurstLoss`): a two-state chain stepped once per
@@ -510,12 +510,26 @@ class ImpairedLink:
         self._inner.close()
 
     def send(self, frame: bytes) -> None:
-        """Impair one frame and send it now or when its release time comes."""
+        """Impair the frame(s) in ``frame`` and send them now or when their release time comes.
+
+        ``frame`` may hold several frames (MavlinkEndpoint.send_batch puts one step's
+        messages in one write): each is impaired on its own, and frames due together go
+        out in one inner ``send`` (one datagram on UDP), as the caller batched them.
+        """
         now = time.monotonic_ns()
         if not self.outgoing_spec.active and not self._out.pending:
             self._inner.send(frame)
             return
-        self._out.frame(bytes(frame), now)
+        # Outgoing bytes are whole frames; a splitter per call, so nothing waits for more.
+        splitter = FrameSplitter()
+        for unit, is_frame in splitter.feed(bytes(frame), now):
+            if is_frame:
+                self._out.frame(unit, now)
+            else:
+                self._out.pass_through(unit, now)
+        tail = splitter.flush()
+        if tail:  # a truncated frame handed to send(): not ours to judge, pass it on
+            self._out.pass_through(tail, now)
         self._release_outgoing(now)
 
     def receive(self, timeout_s: float) -> bytes:
@@ -581,8 +595,9 @@ class ImpairedLink:
                 self._in.pass_through(unit, now_ns)
 
     def _release_outgoing(self, now_ns: int) -> None:
-        for frame in self._out.due(now_ns):
-            self._inner.send(frame)
+        due = self._out.due(now_ns)
+        if due:
+            self._inner.send(due[0] if len(due) == 1 else b"".join(due))
 
     def _partial_deadline_ns(self) -> int | None:
         since = self._splitter.pending_since_ns

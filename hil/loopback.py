@@ -5,8 +5,11 @@ udpout. TCP: the plant is the server (as PX4 SITL's simulator on port 4560), the
 firmware connects as PX4 does. Serial: the plant opens a pseudo-terminal pair and the firmware opens
 the other end with pyserial, exactly as it would open /dev/ttyACM0.
 
-On a machine with two or more cores the plant is pinned to CPU 0 and the
-firmware to CPU 1, so the two never spin on one core.
+CPU placement on a machine with two or more cores. Real time: the plant on CPU 0,
+the firmware on CPU 1, so the two never spin on one core. Lockstep: nobody spins
+(each waits in select for the other), and a wake-up across cores costs ~70 us on
+these VMs against ~7 us on one core (bench/bench_loop.py), so plant and firmware
+share CPU 0 and the log writer process gets CPU 1.
 """
 
 from __future__ import annotations
@@ -89,6 +92,7 @@ def run_loopback(o: LoopbackOptions) -> dict:
                      "--ready-file", str(ready_path), "--summary-file", str(summary_path),
                      "--failsafe-timeout", str(o.failsafe_timeout_s), *o.extra_plant_args,
                      *(["--cpu", "0"] if two_cores else []), *(["--progress"] if o.progress else []),
+                     *(["--log-cpus", "1"] if two_cores and o.clock == "lockstep" else []),
                      *(["--duration", str(o.duration_s)] if o.duration_s is not None else []))
     plant = firmware = None
     started = time.monotonic()
@@ -103,7 +107,7 @@ def run_loopback(o: LoopbackOptions) -> dict:
             else:
                 firmware_link = ready["peer_connection_string"]
             firmware_cmd = _hil("firmware", *common, "--link", firmware_link, "--arm",
-                                *(["--cpu", "1"] if two_cores else []),
+                                *(["--cpu", "1" if o.clock == "realtime" else "0"] if two_cores else []),
                                 *(["--answer-delay", str(o.answer_delay_s)] if o.answer_delay_s else []))
             firmware = subprocess.Popen(firmware_cmd, stdout=firmware_out)
             plant.wait()

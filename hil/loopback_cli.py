@@ -23,6 +23,7 @@ def cmd_plant(args) -> int:
         scenario=scenario, profile=args.profile, link=args.link, clock=args.clock, log_path=Path(args.log),
         failsafe_timeout_s=args.failsafe_timeout, wait_for_controller_s=args.wait_for_controller,
         duration_s=args.duration, cpu=args.cpu, fifo_priority=args.fifo_priority,
+        log_writer_cpus=frozenset(int(c) for c in args.log_cpus.split(",")) if args.log_cpus else None,
         ready_file=Path(args.ready_file) if args.ready_file else None, progress=args.progress))
     summary = node.run()
     if args.summary_file:
@@ -84,6 +85,7 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, help="s of scenario after the first command (0: until stopped)")
     p.add_argument("--cpu", type=int, help="pin the plant to this CPU")
     p.add_argument("--fifo-priority", type=int, help="ask for SCHED_FIFO at this priority (needs privileges)")
+    p.add_argument("--log-cpus", help="CPUs for the log writer process, e.g. 1 (default: all)")
     p.add_argument("--ready-file", help=argparse_hidden())
     p.add_argument("--summary-file", help="write the run summary JSON here")
     p.add_argument("--progress", action="store_true", help="show sim time on stderr")

@@ -217,20 +217,33 @@ class MavlinkEndpoint:
         closed link) and struct.error if a field does not fit its type (a caller bug:
         the profiles saturate their integer fields).
         """
-        raw = msg.pack(self.mav)
-        # MAVLink.send() would advance seq, but it needs a file; we own the write instead.
-        self.mav.seq = (self.mav.seq + 1) % 256
-        self.mav.total_packets_sent += 1
-        self.mav.total_bytes_sent += len(raw)
-        self.link.send(raw)
-        self.stats.frames_sent += 1
-        self.stats.bytes_sent += len(raw)
-        self.stats.sent_by_name[msg.get_type()] += 1
-        if self.log is not None:
-            self.log.mavlink_message(self.outgoing_direction, msg,
-                                     log_time_ns=time.time_ns() if log_time_ns is None else log_time_ns,
-                                     link=self.link.description)
-        return raw
+        return self.send_batch([msg], log_time_ns=log_time_ns)[0]
+
+    def send_batch(self, msgs: list[Any], *, log_time_ns: int | None = None) -> list[bytes]:
+        """Send several messages in one link write (one UDP datagram), each logged as a frame.
+
+        One step's sensor messages go out together: on one core, every datagram wakes the
+        peer, so three sends cost three context switches where one suffices. MAVLink
+        receivers (pymavlink, PX4, mavlink-router) parse every frame in a datagram.
+        """
+        raws = []
+        for msg in msgs:
+            raw = msg.pack(self.mav)
+            # MAVLink.send() would advance seq, but it needs a file; we own the write instead.
+            self.mav.seq = (self.mav.seq + 1) % 256
+            self.mav.total_packets_sent += 1
+            self.mav.total_bytes_sent += len(raw)
+            raws.append(raw)
+        self.link.send(raws[0] if len(raws) == 1 else b"".join(raws))
+        wall = time.time_ns() if log_time_ns is None else log_time_ns
+        for msg, raw in zip(msgs, raws):
+            self.stats.frames_sent += 1
+            self.stats.bytes_sent += len(raw)
+            self.stats.sent_by_name[msg.get_type()] += 1
+            if self.log is not None:
+                self.log.mavlink_message(self.outgoing_direction, msg, log_time_ns=wall,
+                                         link=self.link.description)
+        return raws
 
     # --- receiving ---------------------------------------------------------------------
 

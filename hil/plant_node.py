@@ -36,6 +36,7 @@ from hil.profiles import get_plant_profile
 from hil.profiles.base import PlantTruth, ThrusterCommand, heartbeat_armed, heartbeat_message, timesync_reply
 from hil.realtime import GarbageCollectorOutOfLoop, RealtimeGrant, request_realtime, wait_until
 from hil.run_log import RunLog
+from hil.run_log_process import RunLogProcess
 from hil.run_metadata import run_metadata
 from hil.scenario import Scenario
 from hil.simulate import sensor_suite_for
@@ -65,6 +66,8 @@ class PlantNodeOptions:
     ready_file: Path | None = None
     progress: bool = False
     link_wrapper: object = None               # callable(link, log) -> link: impairments go here
+    log_in_process: bool = False              # True: write the MCAP here (slower steps, no child)
+    log_writer_cpus: frozenset[int] | None = None   # where the log writer process may run
 
 
 @dataclass
@@ -176,8 +179,7 @@ class PlantNode:
         p = self.plant
         truth = PlantTruth(tick_usec, p.eta.copy(), p.nu.copy(), p.nu_dot.copy())
         readings = self.sensors.sample(k * self.dt, p.eta, p.nu, p.nu_dot)
-        for msg in self.profile.sensor_messages(self.endpoint.mav, truth, readings):
-            self.endpoint.send(msg)
+        self.endpoint.send_batch(self.profile.sensor_messages(self.endpoint.mav, truth, readings))
         return time.monotonic_ns()
 
     def run(self) -> dict:
@@ -192,7 +194,8 @@ class PlantNode:
                             scenario=o.scenario.name, vehicle=self.vehicle.name,
                             failsafe_timeout_s=o.failsafe_timeout_s,
                             reference_json=json.dumps(o.scenario.reference))
-        self.log = RunLog(o.log_path, metadata=meta)
+        self.log = RunLog(o.log_path, metadata=meta) if o.log_in_process else \
+            RunLogProcess(o.log_path, metadata=meta, cpus=set(o.log_writer_cpus) if o.log_writer_cpus else None)
         if o.link_wrapper is not None:
             link = o.link_wrapper(link, self.log)
         self.link = link

@@ -32,7 +32,7 @@ from hil.run_log import RunLog
 from hil.run_log_reader import read_run_log
 from plant.config_errors import ConfigError, FieldReader
 
-BATCH = 200  # frames per burst before draining, so the kernel's socket buffer never overflows
+BATCH = 100  # frames per burst before draining: ~256 queued datagrams fill a default socket buffer
 
 
 @pytest.fixture
@@ -97,10 +97,14 @@ class Collector:
 
 
 def _send_all(sender: Link, rx: Collector, frames: list[bytes]) -> None:
+    """Send in batches; after each, wait for what the impairments say should arrive
+    (or until quiet, when the counters are wrong; the test's asserts then fail)."""
     for start in range(0, len(frames), BATCH):
         for f in frames[start:start + BATCH]:
             sender.send(f)
-        rx.until(10**9, pump=(sender,), quiet_s=0.15)  # until quiet: duplicates add frames
+        stats = sender.impairment_stats["plant_to_controller"]  # type: ignore[attr-defined]
+        rx.until(start + len(frames[start:start + BATCH]) - stats["drop"] + stats["duplicate"],
+                 pump=(sender,), quiet_s=0.3)
 
 
 # --- loss ----------------------------------------------------------------------------------
@@ -423,3 +427,20 @@ def test_read_impairments_from_yaml_mapping() -> None:
         read_impairments(FieldReader("bench.yaml", {"plant_to_controller": {"delay": 3}}, "impairments"))
     with pytest.raises(ConfigError, match="impairments.uplink"):
         read_impairments(FieldReader("bench.yaml", {"uplink": {}}, "impairments"))
+
+
+def test_a_batched_send_is_impaired_per_frame(links) -> None:
+    """MavlinkEndpoint.send_batch writes one step's frames in one send(): each frame is judged alone."""
+    rx_link, tx_link = _pair(links)
+    sender = ImpairedLink(tx_link, outgoing=ImpairmentSpec(loss=0.5, seed=12))
+    rx = Collector(rx_link)
+    source = Frames()
+    for step in range(50):
+        sender.send(b"".join(source.make(3 * step + k) for k in range(3)))
+    stats = sender.impairment_stats["plant_to_controller"]
+    rx.until(150 - stats["drop"], pump=(sender,))
+    assert len(rx.times) == 150 - stats["drop"]
+    assert 40 <= stats["drop"] <= 110
+    partial_steps = {t // 3 for t in rx.times if sum(1 for u in rx.times if u // 3 == t // 3) in (1, 2)}
+    assert partial_steps  # some steps lost some but not all of their frames
+    assert rx.times == sorted(rx.times)

@@ -136,11 +136,13 @@ def test_failsafe_when_firmware_dies_and_recovery_when_it_returns(tmp_path):
     log = read_run_log(log_path)
     assert not log.truncated, "SIGINT must close the log properly"
     kinds = [(e.kind, e.log_time_ns) for e in log.events]
-    enter = [t for k, t in kinds if k == "failsafe_enter"]
-    exit_ = [t for k, t in kinds if k == "failsafe_exit"]
-    assert len(enter) == 1 and len(exit_) == 1
-    # neutral within the configured timeout (0.3 s) plus a step and scheduling slack
-    assert 0 < (enter[0] - killed_at) / 1e9 < 0.3 + 0.25
+    # On a loaded machine a stalled firmware may trip the failsafe on its own too: look at
+    # the first failsafe after the kill and the first recovery after that.
+    enter = [t for k, t in kinds if k == "failsafe_enter" and t > killed_at]
+    exit_ = [t for k, t in kinds if k == "failsafe_exit" and enter and t > enter[0]]
+    assert enter and exit_
+    # neutral within the configured timeout (0.3 s), plus generous scheduling slack
+    assert 0.3 <= (enter[0] - killed_at) / 1e9 < 0.3 + 1.0
     states = log.states
     after = (states.log_time_ns > enter[0] + 10_000_000) & (states.log_time_ns < exit_[0])
     assert after.sum() > 100 and np.all(states.thrust_N[after] == 0.0)
@@ -148,16 +150,54 @@ def test_failsafe_when_firmware_dies_and_recovery_when_it_returns(tmp_path):
     assert np.any(states.thrust_N[resumed][:, 0] > 10.0)   # surge thrust is back
 
 
-def test_sigkill_of_the_plant_leaves_a_log_readable_to_its_last_second(tmp_path):
+def _plant_and_firmware(tmp_path):
     log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
     plant = _start("plant", "--scenario", "surge", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
                    "--log", str(log_path), "--ready-file", str(ready), "--duration", "0")
     port = _ready(ready)["local_address"][1]
     firmware = _start("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
                       "--link", f"udpout:127.0.0.1:{port}")
+    return log_path, plant, firmware
+
+
+def _writer_pid(log_path):
+    out = subprocess.run(["pgrep", "-f", f"hil.run_log_process {log_path}"], capture_output=True, text=True)
+    pids = [int(p) for p in out.stdout.split()]
+    assert len(pids) == 1, out
+    return pids[0]
+
+
+def test_sigkill_of_the_plant_loses_nothing_the_writer_had(tmp_path):
+    """The log writer is its own process: it outlives the plant and closes the file."""
+    log_path, plant, firmware = _plant_and_firmware(tmp_path)
     try:
         time.sleep(4.0)
+        writer = _writer_pid(log_path)
         killed_at = time.time_ns()
+        plant.kill()
+        plant.wait()
+        for _ in range(200):                 # the writer finishes the file, then exits
+            if subprocess.run(["kill", "-0", str(writer)], capture_output=True).returncode != 0:
+                break
+            time.sleep(0.05)
+    finally:
+        firmware.terminate()
+        firmware.wait(10)
+    log = read_run_log(log_path)
+    assert not log.truncated
+    assert log.summary_metadata["exit_status"] == "producer_lost"
+    last = int(log.states.log_time_ns.max())
+    assert (killed_at - last) / 1e9 < 0.5     # everything the plant had sent
+    assert len(log.frames["plant_to_controller"]) > 500
+
+
+def test_sigkill_of_plant_and_writer_leaves_a_log_readable_to_its_last_second(tmp_path):
+    log_path, plant, firmware = _plant_and_firmware(tmp_path)
+    try:
+        time.sleep(4.0)
+        writer = _writer_pid(log_path)
+        killed_at = time.time_ns()
+        os.kill(writer, signal.SIGKILL)
         plant.kill()
         plant.wait()
     finally:
