@@ -19,7 +19,14 @@ def cmd_plant(args) -> int:
     from hil.scenario import load_scenario
 
     scenario = load_scenario(args.scenario, args.vehicle)
-    node = PlantNode(PlantNodeOptions(
+    channel_map = None
+    if args.channel_map:
+        from hil.channel_map import read_channel_map
+        from hil.config_paths import resolve_config
+        from plant.config_errors import FieldReader, load_yaml_mapping
+        path = resolve_config("channel_maps", args.channel_map)
+        channel_map = read_channel_map(FieldReader(path, load_yaml_mapping(path)), scenario.vehicle)
+    node = PlantNode(PlantNodeOptions(channel_map=channel_map,
         scenario=scenario, profile=args.profile, link=args.link, clock=args.clock, log_path=Path(args.log),
         failsafe_timeout_s=args.failsafe_timeout, wait_for_controller_s=args.wait_for_controller,
         duration_s=args.duration, cpu=args.cpu, fifo_priority=args.fifo_priority,
@@ -80,6 +87,8 @@ def register(sub) -> None:
     p.add_argument("--link", default="udpin:127.0.0.1:14560",
                    help="connection string: udpin:, udpout:, tcpin:, tcp:, serial:DEV:BAUD, pty: (README)")
     p.add_argument("--log", default="run.mcap", help="MCAP log path")
+    p.add_argument("--channel-map", help="which output channel drives which thruster: a name under "
+                   "configs/channel_maps (e.g. bluerov2_heavy_ardusub) or a YAML path; default: channel i -> thruster i")
     p.add_argument("--failsafe-timeout", type=float, default=0.5, help="s without commands before neutral thrust")
     p.add_argument("--wait-for-controller", type=float, default=30.0, help="s to wait for a first command (0: forever)")
     p.add_argument("--duration", type=float, help="s of scenario after the first command (0: until stopped)")
