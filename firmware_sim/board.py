@@ -44,6 +44,7 @@ class BoardOptions:
     cpu: int | None = None
     plant_system_id: int = 1
     channel_map: ChannelMap | None = None
+    signing: object = None               # hil.signing.SigningConfig
 
 
 class FirmwareBoard:
@@ -59,6 +60,7 @@ class FirmwareBoard:
         self.armed = False
         self.stop_requested = False
         self.last_tick_usec: int | None = None
+        self.last_command = None
         self.cycles = 0
 
     # -- outputs ------------------------------------------------------------------------
@@ -70,7 +72,8 @@ class FirmwareBoard:
         channels = self.channel_map.channel_outputs(inputs, self.vehicle, N_OUTPUT_CHANNELS)
         if self.options.answer_delay_s > 0:
             time.sleep(self.options.answer_delay_s)
-        self.endpoint.send(self.profile.command_message(self.endpoint.mav, self.view.time_usec, channels, self.armed))
+        self.last_command = self.profile.command_message(self.endpoint.mav, self.view.time_usec, channels, self.armed)
+        self.endpoint.send(self.last_command)
         self.cycles += 1
 
     def _set_armed(self, armed: bool, why: str) -> None:
@@ -136,6 +139,9 @@ class FirmwareBoard:
                                         outgoing_direction="controller_to_plant",
                                         incoming_direction="plant_to_controller", log=None,
                                         accept_system_ids={o.plant_system_id})
+        if o.signing is not None:
+            from hil.signing import enable_signing
+            enable_signing(self.endpoint.mav, o.signing)
         previous = {sig: signal.signal(sig, self._request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
         if o.auto_arm:
             self._set_armed(True, "--arm at start-up")
@@ -171,6 +177,11 @@ class FirmwareBoard:
             if not self._handle(self.endpoint.receive(0.1)):
                 continue
             tick = self.view.time_usec
+            if tick == self.last_tick_usec and self.last_command is not None:
+                # The plant asked again (our answer or its sensors were lost): same answer,
+                # and the controller does not step twice on one tick.
+                self.endpoint.send(self.last_command)
+                continue
             dt = default_dt if self.last_tick_usec is None or tick <= self.last_tick_usec \
                 else (tick - self.last_tick_usec) / 1e6
             self.last_tick_usec = tick

@@ -43,6 +43,7 @@ class LoopbackOptions:
     answer_delay_s: float = 0.0
     progress: bool = False
     extra_plant_args: tuple[str, ...] = ()
+    sign: bool = False              # MAVLink 2 signing, fresh key in a 0600 file in out_dir
 
 
 def _hil(*args: str) -> list[str]:
@@ -86,6 +87,12 @@ def run_loopback(o: LoopbackOptions) -> dict:
     wire = "?wire=1" if o.wire_time else ""
     plant_link = {"udp": "udpin:127.0.0.1:0", "tcp": "tcpin:127.0.0.1:0", "serial": f"pty:{o.baud}{wire}"}[o.link]
     common = ["--scenario", o.scenario, "--profile", o.profile, "--clock", o.clock]
+    if o.sign:
+        key_path = out / f"{stem}.signing-key"
+        fd = os.open(key_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as key_file:
+            key_file.write(os.urandom(32).hex())
+        common += ["--signing-key-file", str(key_path)]
     if o.vehicle:
         common += ["--vehicle", o.vehicle]
     plant_cmd = _hil("plant", *common, "--link", plant_link, "--log", str(log_path),

@@ -14,6 +14,40 @@ def _scenario_args(p) -> None:
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="lockstep")
 
 
+def _signing_args(p) -> None:
+    p.add_argument("--signing-key-file", help="MAVLink 2 signing: a file with the 32-byte key (64 hex "
+                   "characters); or set ROV_HIL_SIGNING_KEY. Never the key itself on the command line")
+    p.add_argument("--signing-link-id", type=int, default=None, help="signing link id (0-255)")
+    p.add_argument("--allow-unsigned", action="store_true", help="with signing: still accept unsigned frames")
+
+
+def _signing(args, default_link_id: int):
+    """The SigningConfig the arguments ask for, or None (no file and no environment key)."""
+    import os
+
+    from hil.signing import DEFAULT_KEY_ENV_VAR, SigningConfig, load_signing_key
+    if not args.signing_key_file and not os.environ.get(DEFAULT_KEY_ENV_VAR):
+        return None
+    key = load_signing_key(args.signing_key_file)
+    link_id = default_link_id if args.signing_link_id is None else args.signing_link_id
+    return SigningConfig(secret_key=key, link_id=link_id, allow_unsigned=args.allow_unsigned)
+
+
+def _impairment_wrapper(args):
+    from hil.impairments import NO_IMPAIRMENT, impairment_wrapper, parse_impairment, read_impairments
+    from plant.config_errors import FieldReader, load_yaml_mapping
+
+    outgoing = parse_impairment(args.impair_out) if args.impair_out else NO_IMPAIRMENT
+    incoming = parse_impairment(args.impair_in) if args.impair_in else NO_IMPAIRMENT
+    if args.impairments:
+        specs = read_impairments(FieldReader(args.impairments, load_yaml_mapping(args.impairments)))
+        outgoing = specs.get("plant_to_controller", outgoing)
+        incoming = specs.get("controller_to_plant", incoming)
+    if not outgoing.active and not incoming.active:
+        return None
+    return impairment_wrapper(outgoing, incoming)
+
+
 def cmd_plant(args) -> int:
     from hil.plant_node import PlantNode, PlantNodeOptions
     from hil.scenario import load_scenario
@@ -26,7 +60,8 @@ def cmd_plant(args) -> int:
         from plant.config_errors import FieldReader, load_yaml_mapping
         path = resolve_config("channel_maps", args.channel_map)
         channel_map = read_channel_map(FieldReader(path, load_yaml_mapping(path)), scenario.vehicle)
-    node = PlantNode(PlantNodeOptions(channel_map=channel_map,
+    node = PlantNode(PlantNodeOptions(channel_map=channel_map, link_wrapper=_impairment_wrapper(args),
+        signing=_signing(args, default_link_id=1), lockstep_resend_s=args.lockstep_resend,
         scenario=scenario, profile=args.profile, link=args.link, clock=args.clock, log_path=Path(args.log),
         failsafe_timeout_s=args.failsafe_timeout, wait_for_controller_s=args.wait_for_controller,
         duration_s=args.duration, cpu=args.cpu, fifo_priority=args.fifo_priority,
@@ -49,7 +84,7 @@ def cmd_firmware(args) -> int:
     scenario = load_scenario(args.scenario, args.vehicle)
     board = FirmwareBoard(BoardOptions(scenario=scenario, profile=args.profile, link=args.link, clock=args.clock,
                                        rate_hz=args.rate, auto_arm=args.arm, answer_delay_s=args.answer_delay,
-                                       cpu=args.cpu))
+                                       cpu=args.cpu, signing=_signing(args, default_link_id=2)))
     return board.run()
 
 
@@ -61,7 +96,8 @@ def cmd_loopback(args) -> int:
             scenario=args.scenario, profile=args.profile, link=args.link, clock=args.clock,
             out_dir=Path(args.out), vehicle=args.vehicle, baud=args.baud, wire_time=args.wire_time,
             failsafe_timeout_s=args.failsafe_timeout, duration_s=args.duration,
-            progress=not args.json and sys.stderr.isatty()))
+            progress=not args.json and sys.stderr.isatty(), sign=args.sign,
+            extra_plant_args=tuple(_impairment_plant_args(args))))
     except LoopbackError as exc:
         print(f"hil loopback: {exc}", file=sys.stderr)
         return 3
@@ -81,6 +117,23 @@ def cmd_loopback(args) -> int:
     return 0 if summary["status"] == "ok" else 3
 
 
+def _impairment_plant_args(args) -> list[str]:
+    out = []
+    for flag in ("impair_out", "impair_in", "impairments"):
+        value = getattr(args, flag)
+        if value:
+            out += ["--" + flag.replace("_", "-"), str(value)]
+    return out
+
+
+def _impairment_args(p) -> None:
+    p.add_argument("--impair-out", metavar="SPEC", help="impair plant->controller frames, e.g. "
+                   "'loss=0.2,jitter=0.02,seed=1' (keys: delay jitter loss p_enter_bad p_leave_bad "
+                   "loss_in_bad duplicate reorder corrupt bandwidth seed; s, 0..1, bytes/s)")
+    p.add_argument("--impair-in", metavar="SPEC", help="impair controller->plant frames (same keys)")
+    p.add_argument("--impairments", metavar="FILE", help="YAML with an 'impairments:' block per direction")
+
+
 def register(sub) -> None:
     p = sub.add_parser("plant", help="run the plant only, against a board or controller on a link")
     _scenario_args(p)
@@ -98,6 +151,10 @@ def register(sub) -> None:
     p.add_argument("--ready-file", help=argparse_hidden())
     p.add_argument("--summary-file", help="write the run summary JSON here")
     p.add_argument("--progress", action="store_true", help="show sim time on stderr")
+    p.add_argument("--lockstep-resend", type=float, default=0.05,
+                   help="lockstep: send the tick's sensors again after this many s without an answer")
+    _impairment_args(p)
+    _signing_args(p)
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=cmd_plant)
 
@@ -108,6 +165,7 @@ def register(sub) -> None:
     p.add_argument("--arm", action="store_true", help="arm at start-up (else wait for MAV_CMD_COMPONENT_ARM_DISARM)")
     p.add_argument("--answer-delay", type=float, default=0.0, help="answer every tick this many s late (testing)")
     p.add_argument("--cpu", type=int, help="pin the firmware to this CPU")
+    _signing_args(p)
     p.set_defaults(func=cmd_firmware)
 
     p = sub.add_parser("loopback", help="plant + firmware_sim as two processes over UDP or a pty pair")
@@ -119,6 +177,9 @@ def register(sub) -> None:
     p.add_argument("--failsafe-timeout", type=float, default=0.5)
     p.add_argument("--duration", type=float, help="override the scenario's duration (s)")
     p.add_argument("--report", action="store_true", help="also write the HTML timing report")
+    _impairment_args(p)
+    p.add_argument("--sign", action="store_true", help="MAVLink 2 signing on both sides, with a fresh random "
+                   "key in a 0600 file in --out")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=cmd_loopback)
 

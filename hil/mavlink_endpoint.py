@@ -201,6 +201,13 @@ class MavlinkEndpoint:
         self.stats = EndpointStats()
         self._last_seq: dict[tuple[int, int], int] = {}
         self._bad_frame_events = _EventRateLimit(BAD_FRAME_EVENTS_PER_S)
+        # A udpin link then follows only senders of accepted frames (hil/links/udp.py).
+        transport = link
+        while hasattr(transport, "inner"):   # through wrappers such as ImpairedLink
+            transport = transport.inner
+        self._confirms_peer = hasattr(transport, "confirm_peer") and hasattr(transport, "peer_requires_confirmation")
+        if self._confirms_peer:
+            transport.peer_requires_confirmation = True
 
     @staticmethod
     def clock_ns() -> int:
@@ -300,6 +307,8 @@ class MavlinkEndpoint:
             self.stats.mavlink1_frames += 1
         unknown = isinstance(msg, mavlink2.MAVLink_unknown)
         self.stats.received_by_name[f"UNKNOWN_{header.msgid}" if unknown else msg.get_type()] += 1
+        if self._confirms_peer and not accepted and not unknown and self._accepts(header.sysid):
+            self.link.confirm_peer()      # before logging, so the frame's link names its sender
         self._log_received(msg, raw, header, unknown, wall_ns)
         if unknown:
             self.stats.unknown_messages += 1

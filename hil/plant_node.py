@@ -68,6 +68,8 @@ class PlantNodeOptions:
     link_wrapper: object = None               # callable(link, log) -> link: impairments go here
     log_in_process: bool = False              # True: write the MCAP here (slower steps, no child)
     log_writer_cpus: frozenset[int] | None = None   # where the log writer process may run
+    lockstep_resend_s: float = 0.05          # lockstep: send the tick again if no answer by then
+    signing: object = None                   # hil.signing.SigningConfig: sign and check every frame
 
 
 @dataclass
@@ -105,7 +107,9 @@ class PlantNode:
         self.engaged = False                   # lockstep: waiting for an answer every step
         self.engaged_step: int | None = None   # the scenario window starts here
         self.lockstep_timeouts = 0
+        self.lockstep_resends = 0
         self.rejected_commands = 0
+        self._tick_messages: list = []
         self.grant = RealtimeGrant("not requested", "not requested")
 
     # -- events -------------------------------------------------------------------------
@@ -179,7 +183,8 @@ class PlantNode:
         p = self.plant
         truth = PlantTruth(tick_usec, p.eta.copy(), p.nu.copy(), p.nu_dot.copy())
         readings = self.sensors.sample(k * self.dt, p.eta, p.nu, p.nu_dot)
-        self.endpoint.send_batch(self.profile.sensor_messages(self.endpoint.mav, truth, readings))
+        self._tick_messages = self.profile.sensor_messages(self.endpoint.mav, truth, readings)
+        self.endpoint.send_batch(self._tick_messages)
         return time.monotonic_ns()
 
     def run(self) -> dict:
@@ -203,6 +208,9 @@ class PlantNode:
                                         outgoing_direction="plant_to_controller",
                                         incoming_direction="controller_to_plant", log=self.log,
                                         accept_system_ids={o.controller_system_id})
+        if o.signing is not None:
+            from hil.signing import enable_signing
+            enable_signing(self.endpoint.mav, o.signing)
         if o.ready_file:
             ready = {"link": link.description, "peer_device": getattr(link, "peer_device", None),
                      "peer_connection_string": getattr(link, "peer_connection_string", None),
@@ -307,9 +315,19 @@ class PlantNode:
             if fresh and not self.watchdog.in_failsafe:
                 self.engaged = True
             return
-        give_up = time.monotonic_ns() + int(o.failsafe_timeout_s * 1e9)
+        now = time.monotonic_ns()
+        give_up = now + int(o.failsafe_timeout_s * 1e9)
+        resend_period = int(o.lockstep_resend_s * 1e9)
+        resend_at = now + resend_period
         while not self.answered and not self.stop_requested:
-            remaining = (give_up - time.monotonic_ns()) / 1e9
+            now = time.monotonic_ns()
+            if now >= resend_at:
+                # A lost sensor frame or a lost answer: ask again with the same tick. The
+                # firmware answers a repeated tick with its last command, unchanged.
+                self.endpoint.send_batch(self._tick_messages)
+                self.lockstep_resends += 1
+                resend_at = now + resend_period
+            remaining = (give_up - now) / 1e9
             if remaining <= 0:
                 self.lockstep_timeouts += 1
                 self.engaged = False
@@ -317,7 +335,7 @@ class PlantNode:
                             f"{o.failsafe_timeout_s} s: running free until the controller answers again",
                             step=k)
                 return
-            self._poll(min(remaining, 0.05), tick_usec)
+            self._poll(min(remaining, max(0.0, (resend_at - now) / 1e9)), tick_usec)
             self.log.flush_if_due()
 
     def _record(self, k, wake, deadline, sent, compute, late, missed) -> None:
@@ -345,6 +363,12 @@ class PlantNode:
             self._window_start_nu = p.nu.copy()
         r.late_ns.append(late)
         r.missed += int(missed)
+
+    def _signing_counters(self) -> dict | None:
+        if self.options.signing is None or not hasattr(self, "endpoint"):
+            return None
+        from hil.signing import signing_counters
+        return signing_counters(self.endpoint.mav)
 
     def _write_link_stats(self) -> None:
         s = self.endpoint.stats
@@ -384,6 +408,9 @@ class PlantNode:
             "missed_deadlines": r.missed,
             "missed_deadline_ratio": r.missed / max(1, len(r.late_ns)),
             "lockstep_timeouts": self.lockstep_timeouts,
+            "lockstep_resends": self.lockstep_resends,
+            "impairments": getattr(self.link, "impairment_stats", None) if hasattr(self, "link") else None,
+            "signing": self._signing_counters(),
             "failsafe_events": self.watchdog.failsafe_count,
             "events": dict(self.events),
             "realtime_priority": self.grant.priority,

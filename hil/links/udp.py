@@ -28,6 +28,7 @@ class _UdpLink(LinkBase):
         super().__init__()
         self.spec = spec
         self._label = label
+        self._stash: tuple[bytes, SockAddr] | None = None  # a datagram from the next sender
         self._sock: socket.socket | None = None
         # Cached at bind time: getsockname() fails once the socket is closed,
         # and description must still work then (it goes into error messages).
@@ -80,12 +81,16 @@ class _UdpLink(LinkBase):
         """Wait up to ``timeout_s``; return (all queued datagrams, sender of the last one)."""
         timeout_s = check_timeout(timeout_s, self.description)
         sock = self._socket()
-        ready, _, _ = select.select([sock], [], [], timeout_s)
+        ready = self._stash is not None or select.select([sock], [], [], timeout_s)[0]
         if not ready:
             return b"", None
         chunks: list[bytes] = []
         total = 0
         last_sender: SockAddr | None = None
+        if self._stash is not None:
+            (data, last_sender), self._stash = self._stash, None
+            chunks.append(data)
+            total += len(data)
         while total < MAX_BYTES_PER_RECEIVE:
             try:
                 data, sender = sock.recvfrom(MAX_DATAGRAM)
@@ -97,6 +102,10 @@ class _UdpLink(LinkBase):
                 continue
             except OSError as exc:
                 raise LinkError(f"{self.description}: recvfrom failed: {exc}") from exc
+            if last_sender is not None and sender != last_sender:
+                # One chunk, one sender: whoever the endpoint finds valid frames from is known.
+                self._stash = (data, sender)
+                break
             chunks.append(data)
             total += len(data)
             last_sender = sender
@@ -116,6 +125,12 @@ class UdpInLink(_UdpLink):
         family, sockaddr = resolve(spec.host, spec.port, socket.SOCK_DGRAM, f"{label}{spec.text!r}")
         self._sock = self._bind(family, sockaddr)
         self._peer: SockAddr | None = None
+        self._candidate: SockAddr | None = None
+        # pymavlink's udpin follows whoever sent the last datagram, so any packet from
+        # anywhere redirects the replies. With confirmation required, only a sender whose
+        # chunk held frames the endpoint accepted (right system id, valid CRC, and a good
+        # signature when signing is on) becomes the peer: see confirm_peer().
+        self.peer_requires_confirmation = False
         self.listening_note, self.exposed_to_network = listening_note(f"{label}udpin ", self._local)
 
     @property
@@ -142,14 +157,24 @@ class UdpInLink(_UdpLink):
             return
         self._sendto(frame, self._peer)
 
+    def confirm_peer(self) -> None:
+        """The last chunk received held valid frames: its sender becomes the peer."""
+        if self._candidate is not None and self._candidate != self._peer:
+            self._switch_peer(self._candidate)
+
     def receive(self, timeout_s: float) -> bytes:
         data, sender = self._receive_datagrams(timeout_s)
-        if sender is not None and sender != self._peer:
-            if self._peer is not None:
-                log.info("%s: peer changed from %s to %s", self._label + "udpin",
-                         format_addr(self._peer), format_addr(sender))
-            self._peer = sender
+        if self.peer_requires_confirmation:
+            self._candidate = sender
+        elif sender is not None and sender != self._peer:
+            self._switch_peer(sender)
         return data
+
+    def _switch_peer(self, sender: SockAddr) -> None:
+        if self._peer is not None:
+            log.info("%s: peer changed from %s to %s", self._label + "udpin",
+                     format_addr(self._peer), format_addr(sender))
+        self._peer = sender
 
 
 class UdpOutLink(_UdpLink):
