@@ -61,6 +61,8 @@ class FirmwareBoard:
         self.stop_requested = False
         self.last_tick_usec: int | None = None
         self.last_command = None
+        self.stale_messages = 0
+        self.newest_tick_usec: int | None = None
         self.cycles = 0
 
     # -- outputs ------------------------------------------------------------------------
@@ -91,8 +93,12 @@ class FirmwareBoard:
         for item in received:
             msg = item.msg
             name = msg.get_type()
+            if self._is_stale(msg):
+                self.stale_messages += 1
+                continue
             if self.profile.update_view(msg, self.view):
                 tick = True
+                self.newest_tick_usec = self.view.time_usec
             elif name == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
                 self._set_armed(msg.param1 >= 0.5, "MAV_CMD_COMPONENT_ARM_DISARM")
                 self.endpoint.send(mav.command_ack_encode(msg.command, mavlink2.MAV_RESULT_ACCEPTED))
@@ -121,6 +127,20 @@ class FirmwareBoard:
                 if reply is not None:
                     self.endpoint.send(reply)
         return tick
+
+    def _is_stale(self, msg) -> bool:
+        """A sensor message older than the newest tick (delayed, reordered, replayed): drop it,
+        or it would overwrite newer values in the view."""
+        if self.newest_tick_usec is None or msg.get_type() in ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS"):
+            return False
+        if hasattr(msg, "time_usec"):
+            stamp = int(msg.time_usec)
+        elif hasattr(msg, "time_boot_ms"):
+            stamp = int(msg.time_boot_ms) * 1000
+        else:
+            return False
+        # ArduSub's ms stamps wrap at 2^32: compare modulo 2^32, older by under half the range
+        return 0 < (self.newest_tick_usec - stamp) % 2 ** 32 < 2 ** 31
 
     def _send_param(self, index: int) -> None:
         spec = PARAMETERS[index]

@@ -29,7 +29,7 @@ import numpy as np
 
 from hil.channel_map import ChannelMap
 from hil.failsafe import CommandWatchdog
-from hil.links import open_link
+from hil.links import LinkError, open_link
 from hil.mavlink_endpoint import MavlinkEndpoint
 from hil.metrics import scenario_metrics
 from hil.profiles import get_plant_profile
@@ -44,6 +44,7 @@ from plant.kinematics import GimbalLockError
 from plant.model import Plant
 
 HEARTBEAT_PERIOD_NS = 1_000_000_000
+REOPEN_PERIOD_NS = 500_000_000
 LINK_STATS_PERIOD_NS = 1_000_000_000
 
 
@@ -100,6 +101,8 @@ class PlantNode:
         self.sensors = sensor_suite_for(scenario)
         self.watchdog = CommandWatchdog(options.failsafe_timeout_s)
         self.records = StepRecord()
+        self._window_start_eta = self.plant.eta.copy()   # the state the scenario window starts from
+        self._window_start_nu = self.plant.nu.copy()
         self.stop_requested = False
         self.events: dict[str, int] = {}
         self.latest_command: ThrusterCommand | None = None
@@ -108,8 +111,12 @@ class PlantNode:
         self.engaged_step: int | None = None   # the scenario window starts here
         self.lockstep_timeouts = 0
         self.lockstep_resends = 0
+        self.stale_commands = 0           # answers older than the one applied (reordered, replayed)
         self.rejected_commands = 0
         self._tick_messages: list = []
+        self.link_down_since_ns: int | None = None   # a serial device vanished, a socket failed
+        self._next_reopen_ns = 0
+        self.link_losses = 0
         self.grant = RealtimeGrant("not requested", "not requested")
 
     # -- events -------------------------------------------------------------------------
@@ -138,7 +145,7 @@ class PlantNode:
             if name == "TIMESYNC":
                 reply = timesync_reply(self.endpoint.mav, msg, time.monotonic_ns())
                 if reply is not None:
-                    self.endpoint.send(reply)
+                    self._send([reply])
                 continue
             command = self.profile.command_from(msg)
             if command is None:
@@ -154,17 +161,69 @@ class PlantNode:
                 self._event("failsafe_exit", "commands are back; thrusters follow them again")
             if first:
                 self._event("first_command", f"first {name} from the controller", armed=command.armed)
-            self.latest_command = command
             self.command_received_ns = now
             if (tick_usec is not None and command.answers_time_usec is not None
                     and command.answers_time_usec == self.profile.expected_answer_time_usec(tick_usec)):
+                # Lockstep: exactly the answer to this tick, whatever else arrived around it.
+                self.latest_command = command
                 answered = True
+            elif not self._is_older(command):
+                # A delayed or duplicated answer to an earlier tick must not replace a newer one.
+                self.latest_command = command
+            else:
+                self.stale_commands += 1
         return answered
 
+    def _is_older(self, command: ThrusterCommand) -> bool:
+        latest = self.latest_command
+        if latest is None or latest.answers_time_usec is None or command.answers_time_usec is None:
+            return False
+        # ArduSub's answer times are uint32 us and wrap after 71 minutes: compare modulo 2^32.
+        return 0 < latest.answers_time_usec - command.answers_time_usec < 2 ** 31
+
     def _poll(self, timeout_s: float, tick_usec: int | None) -> bool:
-        answered = self._handle(self.endpoint.receive(max(0.0, timeout_s)), tick_usec)
+        if self.link_down_since_ns is not None:
+            self._try_reopen(timeout_s)
+            return False
+        try:
+            received = self.endpoint.receive(max(0.0, timeout_s))
+        except LinkError as exc:
+            self._link_lost(exc)
+            return False
+        answered = self._handle(received, tick_usec)
         self.answered = self.answered or answered
         return answered
+
+    def _send(self, msgs: list) -> None:
+        if self.link_down_since_ns is not None:
+            return
+        try:
+            self.endpoint.send_batch(msgs)
+        except LinkError as exc:
+            self._link_lost(exc)
+
+    # -- a link that fails (a serial device unplugged) ------------------------------------
+    def _link_lost(self, exc: Exception) -> None:
+        self.link_down_since_ns = time.monotonic_ns()
+        self._next_reopen_ns = self.link_down_since_ns + REOPEN_PERIOD_NS
+        self.link_losses += 1
+        self.engaged = False
+        self._event("link_lost", f"{exc}; thrusters go neutral at the failsafe timeout, "
+                    f"reopening every {REOPEN_PERIOD_NS / 1e9:g} s")
+
+    def _try_reopen(self, timeout_s: float) -> None:
+        now = time.monotonic_ns()
+        if now < self._next_reopen_ns or not hasattr(self.link, "reopen"):
+            time.sleep(max(0.0, timeout_s))     # the loop keeps its pace while the link is down
+            return
+        self._next_reopen_ns = now + REOPEN_PERIOD_NS
+        try:
+            self.link.reopen()
+        except LinkError:
+            return
+        down_s = (time.monotonic_ns() - self.link_down_since_ns) / 1e9
+        self.link_down_since_ns = None
+        self._event("link_restored", f"{self.link.description} is back after {down_s:.2f} s")
 
     # -- the loop -----------------------------------------------------------------------
     def _thruster_inputs(self, now_ns: int) -> list[float]:
@@ -184,7 +243,7 @@ class PlantNode:
         truth = PlantTruth(tick_usec, p.eta.copy(), p.nu.copy(), p.nu_dot.copy())
         readings = self.sensors.sample(k * self.dt, p.eta, p.nu, p.nu_dot)
         self._tick_messages = self.profile.sensor_messages(self.endpoint.mav, truth, readings)
-        self.endpoint.send_batch(self._tick_messages)
+        self._send(self._tick_messages)
         return time.monotonic_ns()
 
     def run(self) -> dict:
@@ -259,7 +318,7 @@ class PlantNode:
             self.command_received_ns = None
             sent = self._send_sensors(k, tick_usec)
             if wake >= next_heartbeat:
-                self.endpoint.send(heartbeat_message(self.endpoint.mav, "plant", False))
+                self._send([heartbeat_message(self.endpoint.mav, "plant", False)])
                 next_heartbeat = wake + HEARTBEAT_PERIOD_NS
             if o.clock == "lockstep":
                 self._await_answer(k, tick_usec, start_ns)
@@ -324,7 +383,7 @@ class PlantNode:
             if now >= resend_at:
                 # A lost sensor frame or a lost answer: ask again with the same tick. The
                 # firmware answers a repeated tick with its last command, unchanged.
-                self.endpoint.send_batch(self._tick_messages)
+                self._send(self._tick_messages)
                 self.lockstep_resends += 1
                 resend_at = now + resend_period
             remaining = (give_up - now) / 1e9
@@ -409,6 +468,8 @@ class PlantNode:
             "missed_deadline_ratio": r.missed / max(1, len(r.late_ns)),
             "lockstep_timeouts": self.lockstep_timeouts,
             "lockstep_resends": self.lockstep_resends,
+            "link_losses": self.link_losses,
+            "stale_commands": self.stale_commands,
             "impairments": getattr(self.link, "impairment_stats", None) if hasattr(self, "link") else None,
             "signing": self._signing_counters(),
             "failsafe_events": self.watchdog.failsafe_count,

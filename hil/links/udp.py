@@ -165,7 +165,8 @@ class UdpInLink(_UdpLink):
     def receive(self, timeout_s: float) -> bytes:
         data, sender = self._receive_datagrams(timeout_s)
         if self.peer_requires_confirmation:
-            self._candidate = sender
+            if sender is not None:      # an empty poll says nothing about who is talking
+                self._candidate = sender
         elif sender is not None and sender != self._peer:
             self._switch_peer(sender)
         return data
