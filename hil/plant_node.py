@@ -306,7 +306,13 @@ class PlantNode:
         next_stats = start_ns + LINK_STATS_PERIOD_NS
         k = 0
         capsized = False
+        was_engaged = False
         while not self.stop_requested:
+            if o.clock == "lockstep" and was_engaged and not self.engaged:
+                # Dropped out of lockstep (a timeout, a lost link): free running is paced
+                # from now on, not from a start that lockstep has long outrun or lagged.
+                start_ns = time.monotonic_ns() - k * self.period_ns
+            was_engaged = self.engaged
             deadline = start_ns + k * self.period_ns
             if not self.engaged or o.clock == "realtime":
                 wake = wait_until(deadline, lambda t: self._poll(t, None))

@@ -104,6 +104,8 @@ def print_table(summary: Mapping[str, Any], file: TextIO | None = None) -> None:
         ("tick rate", f"{format_value(link['tick']['achieved_hz'])} Hz of "
          f"{format_value(link['tick']['configured_hz'])} Hz"),
         ("lost / bad frames", f"{link['lost_frames']} / {link['bad_frames']}"),
+        *((f"impaired {direction}", ", ".join(f"{a} {n}" for a, n in actions.items()))
+          for direction, actions in (link.get("impairments") or {}).items()),
         ("command rate", f"{format_value(controller['rate_hz'])} Hz, jitter p99 {_ms(controller['jitter_p99_ms'])}"),
         ("failsafe", f"{controller['failsafe']['events']} events, {format_value(controller['failsafe']['total_s'])} s"),
         ("pitch error RMS", f"{format_value(control['pitch_rms_deg'])} deg"),

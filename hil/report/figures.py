@@ -476,6 +476,20 @@ class LinkFigures:
     lost_frames: int
     bad_frames: int
     utilisation_max: float | None
+    # What the bench's own impairment layer did, per direction and action (drop, delay,
+    # duplicate, reorder, corrupt, throttle): a plant cannot see its own frames lost on
+    # the wire, but it knows the ones it dropped on purpose.
+    impairments: dict[str, dict[str, int]]
+
+
+IMPAIRMENTS_TOPIC = "/link/impairments"
+
+
+def impairment_counts(contents: RunLogContents) -> dict[str, dict[str, int]]:
+    counts: dict[str, Counter[str]] = {}
+    for _, record in contents.other.get(IMPAIRMENTS_TOPIC, []):
+        counts.setdefault(str(record.get("direction")), Counter())[str(record.get("action"))] += 1
+    return {direction: dict(sorted(c.items())) for direction, c in sorted(counts.items())}
 
 
 @dataclass(frozen=True)
@@ -581,6 +595,13 @@ def link_figures(contents: RunLogContents) -> LinkFigures:
             utilisation=n_bytes * 10 * NS_PER_S / (baud * duration_ns) if baud and duration_ns else None,
             messages=dict(sorted(Counter(f.msg_name or "?" for f in frames).items())),
         )
+    impairments = impairment_counts(contents)
+    dropped_out = impairments.get("plant_to_controller", {}).get("drop", 0)
+    outgoing = directions["plant_to_controller"]
+    if dropped_out and outgoing.lost_frames == 0:
+        # the log holds frames as sent; the impairment records say which never arrived
+        directions["plant_to_controller"] = dataclasses.replace(
+            outgoing, lost_frames=dropped_out, lost_frames_source="impairments")
     utilisations = [d.utilisation for d in directions.values() if d.utilisation is not None]
     links = sorted({f.link for f in all_frames})
     return LinkFigures(
@@ -592,6 +613,7 @@ def link_figures(contents: RunLogContents) -> LinkFigures:
         lost_frames=sum(d.lost_frames for d in directions.values()),
         bad_frames=sum(d.bad_frames for d in directions.values()),
         utilisation_max=max(utilisations) if utilisations else None,
+        impairments=impairments,
     )
 
 

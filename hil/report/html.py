@@ -148,6 +148,11 @@ def render_html(summary: Mapping[str, Any], plots: Mapping[str, bytes]) -> str:
                        ((name, *(d[name] for d in directions)) for name in fields)))
     parts.append(table(("direction", "message", "frames"),
                        ((d["direction"], name, n) for d in directions for name, n in d["messages"].items())))
+    if link.get("impairments"):
+        parts.append("<h3>Impairments applied by the bench</h3>")
+        parts.append(table(("direction", "action", "frames"),
+                           ((direction, action, n) for direction, actions in link["impairments"].items()
+                            for action, n in actions.items())))
 
     parts.append("<h2>Controller</h2>")
     failsafe = controller["failsafe"]
