@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Mapping
 
 from plant.config_errors import ConfigError, FieldReader, load_yaml_mapping
 from plant.thrusters import input_for_thrust

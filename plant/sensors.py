@@ -16,7 +16,6 @@ a field name says otherwise.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

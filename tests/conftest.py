@@ -30,3 +30,22 @@ def run_hil(*args, timeout=300):
     import subprocess
     return subprocess.run([sys.executable, "-m", "hil.cli", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=REPO)
+
+
+def start_hil(*args, env=None):
+    """Start `hil ...` as a real process (for tests that signal or kill it)."""
+    import subprocess
+    return subprocess.Popen([sys.executable, "-m", "hil.cli", *args], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_ready_file(path, timeout=60):
+    """The JSON a plant writes with --ready-file once its link is open (bound port, pty path)."""
+    import json
+    import time
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists() and path.stat().st_size:
+            return json.loads(path.read_text())
+        time.sleep(0.05)
+    raise AssertionError(f"the plant did not write {path} within {timeout} s")

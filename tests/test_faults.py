@@ -5,8 +5,6 @@ import math
 import os
 import pty
 import signal
-import subprocess
-import sys
 import threading
 import time
 import tty
@@ -18,21 +16,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from hil.report import make_report
 from hil.run_log_reader import read_run_log
 from hil.signing import SigningConfig, enable_signing
-from tests.conftest import CONFIGS, REPO, run_hil
+from tests.conftest import CONFIGS, run_hil, start_hil, wait_for_ready_file
 
 
-def _start(*args, env=None):
-    return subprocess.Popen([sys.executable, "-m", "hil.cli", *args], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _ready(path, timeout=60):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists() and path.stat().st_size:
-            return json.loads(path.read_text())
-        time.sleep(0.05)
-    raise AssertionError("plant not ready")
 
 
 def _events(log, kind):
@@ -71,12 +57,12 @@ def test_surge_in_lockstep_survives_20_percent_loss_and_20_ms_jitter_both_ways(t
 
 def test_frozen_controller_goes_neutral_and_recovers(tmp_path):
     log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
-    plant = _start("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
+    plant = start_hil("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
                    "--log", str(log_path), "--ready-file", str(ready), "--duration", "0",
                    "--failsafe-timeout", "0.5")
     try:
-        port = _ready(ready)["local_address"][1]
-        firmware = _start("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
+        port = wait_for_ready_file(ready)["local_address"][1]
+        firmware = start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
                           "--link", f"udpout:127.0.0.1:{port}")
         time.sleep(3.0)
         stopped_at = time.time_ns()
@@ -152,7 +138,7 @@ def test_serial_device_vanishing_and_coming_back(tmp_path):
     board = _FakeBoard(master)
     board.start()
     log_path = tmp_path / "run.mcap"
-    plant = _start("plant", "--scenario", "surge", "--vehicle", "anam2015_bottom_heavy", "--clock", "realtime",
+    plant = start_hil("plant", "--scenario", "surge", "--vehicle", "anam2015_bottom_heavy", "--clock", "realtime",
                    "--link", f"serial:{device}:115200",
                    "--log", str(log_path), "--duration", "0", "--failsafe-timeout", "0.3")
     try:
@@ -190,13 +176,13 @@ def test_signing_keeps_forged_and_unsigned_frames_out(tmp_path):
     key_file.write_text(key.hex())
     key_file.chmod(0o600)
     log_path, ready, summary = tmp_path / "run.mcap", tmp_path / "ready.json", tmp_path / "summary.json"
-    plant = _start("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
+    plant = start_hil("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
                    "--log", str(log_path), "--ready-file", str(ready), "--duration", "0",
                    "--signing-key-file", str(key_file), "--summary-file", str(summary))
     firmware = None
     try:
-        port = _ready(ready)["local_address"][1]
-        firmware = _start("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
+        port = wait_for_ready_file(ready)["local_address"][1]
+        firmware = start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
                           "--link", f"udpout:127.0.0.1:{port}", "--signing-key-file", str(key_file))
         time.sleep(2.5)
         import socket

@@ -5,7 +5,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -14,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from hil.run_log_reader import read_run_log
 from plant.sensors import depth_from_pressure_m
-from tests.conftest import REPO, run_hil
+from tests.conftest import run_hil, start_hil, wait_for_ready_file
 
 # Tolerances for "within 1 %": relative 1 %, or an absolute floor for values that end
 # near zero (a 1 % band around 0.002 deg is below float32 and 1 us PWM resolution).
@@ -97,36 +96,24 @@ def test_log_holds_every_frame_and_sensors_match_the_truth(tmp_path):
     assert checked > 1000
 
 
-def _start(*args):
-    return subprocess.Popen([sys.executable, "-m", "hil.cli", *args], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _ready(path, timeout=60):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists() and path.stat().st_size:
-            return json.loads(path.read_text())
-        time.sleep(0.05)
-    raise AssertionError("plant not ready")
 
 
 def test_failsafe_when_firmware_dies_and_recovery_when_it_returns(tmp_path):
     log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
-    plant = _start("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
+    plant = start_hil("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
                    "--log", str(log_path), "--ready-file", str(ready), "--duration", "0",
                    "--failsafe-timeout", "0.3")
     try:
-        port = _ready(ready)["local_address"][1]
+        port = wait_for_ready_file(ready)["local_address"][1]
         firmware_args = ("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
                          "--link", f"udpout:127.0.0.1:{port}")
-        firmware = _start(*firmware_args)
+        firmware = start_hil(*firmware_args)
         time.sleep(3.0)
         killed_at = time.time_ns()
         firmware.kill()
         firmware.wait()
         time.sleep(1.5)
-        firmware = _start(*firmware_args)
+        firmware = start_hil(*firmware_args)
         time.sleep(3.0)
         firmware.terminate()
         firmware.wait(10)
@@ -152,10 +139,10 @@ def test_failsafe_when_firmware_dies_and_recovery_when_it_returns(tmp_path):
 
 def _plant_and_firmware(tmp_path):
     log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
-    plant = _start("plant", "--scenario", "surge", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
+    plant = start_hil("plant", "--scenario", "surge", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
                    "--log", str(log_path), "--ready-file", str(ready), "--duration", "0")
-    port = _ready(ready)["local_address"][1]
-    firmware = _start("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
+    port = wait_for_ready_file(ready)["local_address"][1]
+    firmware = start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
                       "--link", f"udpout:127.0.0.1:{port}")
     return log_path, plant, firmware
 

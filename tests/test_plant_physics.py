@@ -9,8 +9,7 @@ from scipy.integrate import solve_ivp
 
 from plant.kinematics import (GimbalLockError, euler_rate_transform, euler_to_quaternion,
                               quaternion_to_euler, rotation_matrix)
-from plant.kinetics import (added_mass_coriolis, restoring_forces, rigid_body_coriolis,
-                            rigid_body_mass_matrix)
+from plant.kinetics import added_mass_coriolis, restoring_forces, rigid_body_coriolis
 from plant.model import mass_matrix, plant_arrays, rk4_step, state_derivative
 from plant.thrusters import thrust_allocation_matrix
 

@@ -46,6 +46,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from hil.profiles.base import (
+    DepthSensingControllerProfile,
     INT16,
     ControllerSensorView,
     IntFieldEncoder,
@@ -155,7 +156,7 @@ class ArduSubPlantProfile:
         return ThrusterCommand(answers, tuple(values), armed, clamped_channels=clamped)
 
 
-class ArduSubControllerProfile:
+class ArduSubControllerProfile(DepthSensingControllerProfile):
     """The reference firmware's side of the ArduSub profile.
 
     Reads SCALED_IMU2 (rates, accel), SCALED_PRESSURE2 (depth = (p - p_atm) / (rho g))
@@ -167,14 +168,6 @@ class ArduSubControllerProfile:
 
     name = "ardusub"
 
-    def __init__(self, *, water_density_kg_m3: float = 1025.0, gravity_m_s2: float = 9.81,
-                 atmospheric_pressure_hPa: float = 1013.25) -> None:
-        self.water_density_kg_m3 = float(water_density_kg_m3)
-        self.gravity_m_s2 = float(gravity_m_s2)
-        self.atmospheric_pressure_hPa = float(atmospheric_pressure_hPa)
-        self.ignored_values = 0
-        self.clamped_outputs = 0
-
     def update_view(self, msg: Any, view: ControllerSensorView) -> bool:
         """Fill ``view`` from one message; True for ATTITUDE (the tick)."""
         kind = msg.get_type()
@@ -185,8 +178,7 @@ class ArduSubControllerProfile:
             return False
         if kind == "SCALED_PRESSURE2":
             if math.isfinite(msg.press_abs):
-                view.depth_m = ((float(msg.press_abs) - self.atmospheric_pressure_hPa) * 100.0
-                                / (self.water_density_kg_m3 * self.gravity_m_s2))
+                view.depth_m = self.depth_from_pressure_m(msg.press_abs)
                 view.have_depth = True
             else:
                 self.ignored_values += 1

@@ -134,6 +134,27 @@ class ControllerProfile(Protocol):
         ...
 
 
+class DepthSensingControllerProfile:
+    """What both controller sides share: depth from an absolute pressure in hPa.
+
+    water_density_kg_m3, gravity_m_s2, atmospheric_pressure_hPa: depth = (p - p_atm) / (rho g).
+    ignored_values counts non-finite values left out of the view; clamped_outputs the
+    outputs clamped into range on the way out.
+    """
+
+    def __init__(self, *, water_density_kg_m3: float = 1025.0, gravity_m_s2: float = 9.81,
+                 atmospheric_pressure_hPa: float = 1013.25) -> None:
+        self.water_density_kg_m3 = float(water_density_kg_m3)
+        self.gravity_m_s2 = float(gravity_m_s2)
+        self.atmospheric_pressure_hPa = float(atmospheric_pressure_hPa)
+        self.ignored_values = 0
+        self.clamped_outputs = 0
+
+    def depth_from_pressure_m(self, abs_pressure_hPa: float) -> float:
+        return ((float(abs_pressure_hPa) - self.atmospheric_pressure_hPa) * 100.0
+                / (self.water_density_kg_m3 * self.gravity_m_s2))
+
+
 def saturate_int(value: float, limits: tuple[int, int]) -> tuple[int, bool]:
     """Round ``value`` into an integer wire field; returns (int, whether it was changed).
 

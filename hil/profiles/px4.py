@@ -36,6 +36,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from hil.profiles.base import (
+    DepthSensingControllerProfile,
     INT16,
     INT32,
     ControllerSensorView,
@@ -178,7 +179,7 @@ class Px4PlantProfile:
                                flags=int(msg.flags))
 
 
-class Px4ControllerProfile:
+class Px4ControllerProfile(DepthSensingControllerProfile):
     """The reference firmware's side of the PX4 profile.
 
     Reads HIL_STATE_QUATERNION (attitude, rates), VISION_POSITION_ESTIMATE (attitude,
@@ -190,14 +191,6 @@ class Px4ControllerProfile:
     """
 
     name = "px4"
-
-    def __init__(self, *, water_density_kg_m3: float = 1025.0, gravity_m_s2: float = 9.81,
-                 atmospheric_pressure_hPa: float = 1013.25) -> None:
-        self.water_density_kg_m3 = float(water_density_kg_m3)
-        self.gravity_m_s2 = float(gravity_m_s2)
-        self.atmospheric_pressure_hPa = float(atmospheric_pressure_hPa)
-        self.ignored_values = 0
-        self.clamped_outputs = 0
 
     def update_view(self, msg: Any, view: ControllerSensorView) -> bool:
         """Fill ``view`` from one message; True for HIL_SENSOR id 0 (the tick)."""
@@ -229,8 +222,7 @@ class Px4ControllerProfile:
                 view.accel = accel
                 view.have_accel = True
             if fields & FIELD_ABS_PRESSURE and self._finite(msg.abs_pressure):
-                view.depth_m = ((float(msg.abs_pressure) - self.atmospheric_pressure_hPa) * 100.0
-                                / (self.water_density_kg_m3 * self.gravity_m_s2))
+                view.depth_m = self.depth_from_pressure_m(msg.abs_pressure)
                 view.have_depth = True
             if msg.id != 0:  # PX4 only takes its clock from sensor id 0
                 return False
