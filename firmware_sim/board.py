@@ -72,11 +72,14 @@ class FirmwareBoard:
         else:
             inputs = PitchController.neutral(len(self.vehicle.thrusters))
         channels = self.channel_map.channel_outputs(inputs, self.vehicle, N_OUTPUT_CHANNELS)
-        if self.options.answer_delay_s > 0:
-            time.sleep(self.options.answer_delay_s)
         self.last_command = self.profile.command_message(self.endpoint.mav, self.view.time_usec, channels, self.armed)
-        self.endpoint.send(self.last_command)
+        self._send_command(self.last_command)
         self.cycles += 1
+
+    def _send_command(self, msg) -> None:
+        if self.options.answer_delay_s > 0:     # a slow controller, for timing tests
+            time.sleep(self.options.answer_delay_s)
+        self.endpoint.send(msg)
 
     def _set_armed(self, armed: bool, why: str) -> None:
         if armed != self.armed:
@@ -200,7 +203,7 @@ class FirmwareBoard:
             if tick == self.last_tick_usec and self.last_command is not None:
                 # The plant asked again (our answer or its sensors were lost): same answer,
                 # and the controller does not step twice on one tick.
-                self.endpoint.send(self.last_command)
+                self._send_command(self.last_command)
                 continue
             dt = default_dt if self.last_tick_usec is None or tick <= self.last_tick_usec \
                 else (tick - self.last_tick_usec) / 1e6
