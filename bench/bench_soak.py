@@ -61,14 +61,23 @@ def main() -> None:
     firmware = hil("firmware", "--scenario", "hover", "--vehicle", "anam2015_bottom_heavy", "--clock",
                    "realtime", "--arm", "--cpu", "1", "--link", f"udpout:127.0.0.1:{port}",
                    stdout=subprocess.DEVNULL)
+    writer_pid = None
+    for _ in range(100):          # the plant's log writer process (hil/run_log_process.py)
+        found = subprocess.run(["pgrep", "-f", f"hil.run_log_process {log_path}"], capture_output=True, text=True)
+        if found.stdout.split():
+            writer_pid = int(found.stdout.split()[0])
+            break
+        time.sleep(0.1)
     samples = []
     start = time.monotonic()
     try:
         while time.monotonic() - start < args.minutes * 60:
             time.sleep(10.0)
-            samples.append((time.monotonic() - start, rss_mb(plant.pid), rss_mb(firmware.pid)))
-            t, p, f = samples[-1]
-            print(f"  t = {t:6.0f} s   plant RSS {p:7.1f} MB   firmware RSS {f:7.1f} MB", flush=True)
+            writer = rss_mb(writer_pid) if writer_pid else None
+            samples.append((time.monotonic() - start, rss_mb(plant.pid), rss_mb(firmware.pid), writer))
+            t, p, f, w = samples[-1]
+            print(f"  t = {t:6.0f} s   plant RSS {p:7.1f} MB   firmware RSS {f:7.1f} MB   "
+                  f"log writer RSS {w or float('nan'):7.1f} MB", flush=True)
     finally:
         firmware.send_signal(signal.SIGTERM)
         firmware.wait(10)
@@ -84,8 +93,9 @@ def main() -> None:
     last = compute_us[wake > wake[-1] - 60e9]
     late_ms = np.asarray(timing.late_ns) / 1e6
     missed = np.asarray(timing.missed)
-    plant_rss = [p for _, p, _ in samples if p is not None]
-    firmware_rss = [f for _, _, f in samples if f is not None]
+    plant_rss = [p for _, p, _, _ in samples if p is not None]
+    firmware_rss = [f for _, _, f, _ in samples if f is not None]
+    writer_rss = [w for _, _, _, w in samples if w is not None]
     print("\nsummary")
     print(f"  steps {len(compute_us)}, missed deadlines {int(missed.sum())} ({100 * missed.mean():.3f} %), "
           f"lateness p50 {np.percentile(late_ms, 50):.3f} / p99 {np.percentile(late_ms, 99):.3f} / "
@@ -94,6 +104,9 @@ def main() -> None:
           f"growth {plant_rss[-1] - plant_rss[0]:+.1f} MB")
     print(f"  firmware RSS first {firmware_rss[0]:.1f} MB, last {firmware_rss[-1]:.1f} MB, "
           f"growth {firmware_rss[-1] - firmware_rss[0]:+.1f} MB")
+    if writer_rss:
+        print(f"  log writer RSS first {writer_rss[0]:.1f} MB, last {writer_rss[-1]:.1f} MB, "
+              f"growth {writer_rss[-1] - writer_rss[0]:+.1f} MB (the MCAP summary's message indexes)")
     print(f"  per-step compute, first minute: p50 {np.percentile(first, 50):.0f} us, "
           f"p99 {np.percentile(first, 99):.0f} us; last minute: p50 {np.percentile(last, 50):.0f} us, "
           f"p99 {np.percentile(last, 99):.0f} us")

@@ -116,11 +116,17 @@ def _extra_commands():
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from hil.links import LinkError
+    from hil.run_log_process import RunLogError
+    from hil.signing import SigningKeyError
     try:
         return int(args.func(args) or 0)
-    except ConfigError as exc:
+    except (ConfigError, LinkError, SigningKeyError) as exc:
         print(f"hil: error: {exc}", file=sys.stderr)
         return 2
+    except RunLogError as exc:
+        print(f"hil: error: {exc}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -37,8 +37,15 @@ def _impairment_wrapper(args):
     from hil.impairments import NO_IMPAIRMENT, impairment_wrapper, parse_impairment, read_impairments
     from plant.config_errors import FieldReader, load_yaml_mapping
 
-    outgoing = parse_impairment(args.impair_out) if args.impair_out else NO_IMPAIRMENT
-    incoming = parse_impairment(args.impair_in) if args.impair_in else NO_IMPAIRMENT
+    def parsed(flag: str, text: str | None):
+        try:
+            return parse_impairment(text) if text else NO_IMPAIRMENT
+        except ValueError as exc:        # a usage error: say which option, exit 2 like argparse
+            print(f"hil: error: {flag}: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
+
+    outgoing = parsed("--impair-out", args.impair_out)
+    incoming = parsed("--impair-in", args.impair_in)
     if args.impairments:
         specs = read_impairments(FieldReader(args.impairments, load_yaml_mapping(args.impairments)))
         outgoing = specs.get("plant_to_controller", outgoing)

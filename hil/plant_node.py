@@ -22,7 +22,7 @@ import math
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,7 @@ from plant.model import Plant
 
 HEARTBEAT_PERIOD_NS = 1_000_000_000
 REOPEN_PERIOD_NS = 500_000_000
+GC_SLACK_NS = 2_000_000
 LINK_STATS_PERIOD_NS = 1_000_000_000
 
 
@@ -73,15 +74,43 @@ class PlantNodeOptions:
     signing: object = None                   # hil.signing.SigningConfig: sign and check every frame
 
 
-@dataclass
-class StepRecord:
-    """What the node keeps in memory per step for the summary (the log has everything)."""
+LATENESS_HISTORY = 1 << 16   # steps of lateness kept for the summary (4.4 min at 250 Hz)
 
-    t: list = field(default_factory=list)
-    eta: list = field(default_factory=list)
-    nu: list = field(default_factory=list)
-    late_ns: list = field(default_factory=list)
-    missed: int = 0
+
+class StepRecord:
+    """What the node keeps in memory for its summary, bounded whatever the run's length.
+
+    The scenario window's states (for the metrics) in arrays sized once; lateness of the
+    last LATENESS_HISTORY steps in a ring; counts for the rest. The log has everything.
+    """
+
+    def __init__(self, window_steps: int | None):
+        rows = 0 if window_steps is None else window_steps + 1   # + the state the window starts from
+        self.eta = np.zeros((rows, 6))
+        self.nu = np.zeros((rows, 6))
+        self.filled = 0
+        self.late_ns = np.zeros(LATENESS_HISTORY, dtype=np.int64)
+        self.steps = 0
+        self.missed = 0
+
+    def add_state(self, eta: np.ndarray, nu: np.ndarray) -> None:
+        if self.filled < len(self.eta):
+            self.eta[self.filled] = eta
+            self.nu[self.filled] = nu
+            self.filled += 1
+
+    def add_timing(self, late_ns: int, missed: bool) -> None:
+        self.late_ns[self.steps % LATENESS_HISTORY] = late_ns
+        self.steps += 1
+        self.missed += int(missed)
+
+    def window(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = self.filled
+        return np.arange(n) * dt, self.eta[:n], self.nu[:n]
+
+    def lateness_ms(self) -> np.ndarray:
+        kept = self.late_ns[:min(self.steps, LATENESS_HISTORY)]
+        return (kept if kept.size else np.zeros(1, dtype=np.int64)) / 1e6
 
 
 class PlantNode:
@@ -100,7 +129,9 @@ class PlantNode:
         self.plant = Plant(self.vehicle, scenario.initial_state)
         self.sensors = sensor_suite_for(scenario)
         self.watchdog = CommandWatchdog(options.failsafe_timeout_s)
-        self.records = StepRecord()
+        duration = scenario.duration_s if options.duration_s is None else options.duration_s
+        self.window_steps = int(round(duration / self.dt)) if duration > 0 else None
+        self.records = StepRecord(self.window_steps)
         self._window_start_eta = self.plant.eta.copy()   # the state the scenario window starts from
         self._window_start_nu = self.plant.nu.copy()
         self.stop_requested = False
@@ -118,6 +149,8 @@ class PlantNode:
         self._next_reopen_ns = 0
         self.link_losses = 0
         self.grant = RealtimeGrant("not requested", "not requested")
+        self.answered = False                  # this step's tick has its answer
+        self.command_received_ns: int | None = None
 
     # -- events -------------------------------------------------------------------------
     def _event(self, kind: str, message: str, **fields) -> None:
@@ -299,12 +332,12 @@ class PlantNode:
 
     def _loop(self) -> str:
         o = self.options
-        duration = o.scenario.duration_s if o.duration_s is None else o.duration_s
-        window_steps = int(round(duration / self.dt)) if duration > 0 else None
+        window_steps = self.window_steps
         start_ns = time.monotonic_ns()
         next_heartbeat = start_ns
         next_stats = start_ns + LINK_STATS_PERIOD_NS
         k = 0
+        steps_per_second = max(1, int(round(1.0 / self.dt)))
         capsized = False
         was_engaged = False
         while not self.stop_requested:
@@ -327,7 +360,7 @@ class PlantNode:
                 self._send([heartbeat_message(self.endpoint.mav, "plant", False)])
                 next_heartbeat = wake + HEARTBEAT_PERIOD_NS
             if o.clock == "lockstep":
-                self._await_answer(k, tick_usec, start_ns)
+                self._await_answer(k, tick_usec)
             else:
                 # Real time: read until just before the next deadline; the newest command wins.
                 self._poll(0.0, None)
@@ -351,6 +384,11 @@ class PlantNode:
             missed = late > self.period_ns // 10
             self._record(k, wake, deadline, sent, compute, late, missed)
             k += 1
+            if k % steps_per_second == 0 and (self.engaged or start_ns + k * self.period_ns
+                                              - time.monotonic_ns() > GC_SLACK_NS):
+                # Automatic GC is off in the loop; the young generation is swept here, once
+                # a second, where there is slack before the next deadline (~0.1 ms).
+                GarbageCollectorOutOfLoop.collect_young()
             if wake >= next_stats:
                 self._write_link_stats()
                 next_stats = wake + LINK_STATS_PERIOD_NS
@@ -368,7 +406,7 @@ class PlantNode:
                 print(f"\r[plant] t = {k * self.dt:7.2f} s{done}", end="", file=sys.stderr, flush=True)
         return "stopped"
 
-    def _await_answer(self, k: int, tick_usec: int, start_ns: int) -> None:
+    def _await_answer(self, k: int, tick_usec: int) -> None:
         """Lockstep: block until the command answering tick k, or time out and run free."""
         o = self.options
         if not self.engaged:
@@ -415,19 +453,13 @@ class PlantNode:
                              compute_ns=compute, late_ns=late, missed=missed)
         r = self.records
         if self.engaged_step is not None:
-            if not r.t:
-                # the state the window starts from (at the engaged step, before it was applied)
-                r.t.append(0.0)
-                r.eta.append(self._window_start_eta)
-                r.nu.append(self._window_start_nu)
-            r.t.append((k + 1 - self.engaged_step) * self.dt)
-            r.eta.append(p.eta.copy())
-            r.nu.append(p.nu.copy())
+            if r.filled == 0:
+                r.add_state(self._window_start_eta, self._window_start_nu)   # where the window starts
+            r.add_state(p.eta, p.nu)
         else:
             self._window_start_eta = p.eta.copy()
             self._window_start_nu = p.nu.copy()
-        r.late_ns.append(late)
-        r.missed += int(missed)
+        r.add_timing(late, missed)
 
     def _signing_counters(self) -> dict | None:
         if self.options.signing is None or not hasattr(self, "endpoint"):
@@ -445,9 +477,9 @@ class PlantNode:
         r = self.records
         s = self.endpoint.stats if hasattr(self, "endpoint") else None
         metrics = None
-        if len(r.t) > 1:
-            metrics = scenario_metrics(np.array(r.t), np.array(r.eta), np.array(r.nu))
-        late = np.array(r.late_ns or [0]) / 1e6
+        if r.filled > 1:
+            metrics = scenario_metrics(*r.window(self.dt))
+        late = r.lateness_ms()
         if hasattr(self, "endpoint"):
             self._write_link_stats()
         return {
@@ -456,7 +488,7 @@ class PlantNode:
             "profile": self.options.profile,
             "link": self.link.description if hasattr(self, "link") else self.options.link,
             "rate_hz": 1.0 / self.dt,
-            "steps": len(r.late_ns),
+            "steps": r.steps,
             "engaged_at_s": None if self.engaged_step is None else self.engaged_step * self.dt,
             "metrics": metrics,
             "messages": {
@@ -471,7 +503,7 @@ class PlantNode:
             "lateness_ms": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                             "max": float(late.max())},
             "missed_deadlines": r.missed,
-            "missed_deadline_ratio": r.missed / max(1, len(r.late_ns)),
+            "missed_deadline_ratio": r.missed / max(1, r.steps),
             "lockstep_timeouts": self.lockstep_timeouts,
             "lockstep_resends": self.lockstep_resends,
             "link_losses": self.link_losses,
