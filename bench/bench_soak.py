@@ -48,6 +48,7 @@ def main() -> None:
     out = args.out or Path(tempfile.mkdtemp(prefix="rov-hil-soak-"))
     out.mkdir(parents=True, exist_ok=True)
     log_path, ready = out / "soak.mcap", out / "ready.json"
+    ready.unlink(missing_ok=True)          # a stale one from an earlier run names the wrong port
     print(f"soak: {args.minutes:g} min real time at 250 Hz over UDP; {os.cpu_count()} cores, "
           f"{platform.platform()}, Python {platform.python_version()}; load {os.getloadavg()[0]:.2f}")
     plant = hil("plant", "--scenario", "surge", "--vehicle", "anam2015_bottom_heavy", "--clock", "realtime",
@@ -71,13 +72,14 @@ def main() -> None:
     samples = []
     start = time.monotonic()
     try:
-        while time.monotonic() - start < args.minutes * 60:
+        while time.monotonic() - start < args.minutes * 60 and plant.poll() is None:
             time.sleep(10.0)
             writer = rss_mb(writer_pid) if writer_pid else None
             samples.append((time.monotonic() - start, rss_mb(plant.pid), rss_mb(firmware.pid), writer))
             t, p, f, w = samples[-1]
-            print(f"  t = {t:6.0f} s   plant RSS {p:7.1f} MB   firmware RSS {f:7.1f} MB   "
-                  f"log writer RSS {w or float('nan'):7.1f} MB", flush=True)
+            shown = ["  gone" if v is None else f"{v:7.1f}" for v in (p, f, w)]
+            print(f"  t = {t:6.0f} s   plant RSS {shown[0]} MB   firmware RSS {shown[1]} MB   "
+                  f"log writer RSS {shown[2]} MB", flush=True)
     finally:
         firmware.send_signal(signal.SIGTERM)
         firmware.wait(10)

@@ -28,6 +28,8 @@ from hil.realtime import request_realtime, wait_until
 from hil.scenario import Scenario
 
 N_OUTPUT_CHANNELS = 16
+RESTART_JUMP_US = 1_000_000     # sensor time going back further than this: a restarted plant
+RECONNECT_PERIOD_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -132,8 +134,9 @@ class FirmwareBoard:
         return tick
 
     def _is_stale(self, msg) -> bool:
-        """A sensor message older than the newest tick (delayed, reordered, replayed): drop it,
-        or it would overwrite newer values in the view."""
+        """A sensor message a little older than the newest tick (delayed, reordered, replayed):
+        drop it, or it would overwrite newer values in the view. Much older (over
+        RESTART_JUMP_US) means the plant restarted its clock: start afresh instead."""
         if self.newest_tick_usec is None or msg.get_type() in ("SERVO_OUTPUT_RAW", "HIL_ACTUATOR_CONTROLS"):
             return False
         if hasattr(msg, "time_usec"):
@@ -143,7 +146,22 @@ class FirmwareBoard:
         else:
             return False
         # ArduSub's ms stamps wrap at 2^32: compare modulo 2^32, older by under half the range
-        return 0 < (self.newest_tick_usec - stamp) % 2 ** 32 < 2 ** 31
+        behind = (self.newest_tick_usec - stamp) % 2 ** 32
+        if not 0 < behind < 2 ** 31:
+            return False
+        if behind > RESTART_JUMP_US:
+            print(f"[firmware] sensor time went back {behind / 1e6:.1f} s: the plant restarted",
+                  file=sys.stderr, flush=True)
+            self._new_session()
+            return False
+        return True
+
+    def _new_session(self) -> None:
+        """A new plant (or the same one restarted): forget its old clock and the integrator."""
+        self.newest_tick_usec = None
+        self.last_tick_usec = None
+        self.last_command = None
+        self.controller.reset()
 
     def _send_param(self, index: int) -> None:
         spec = PARAMETERS[index]
@@ -170,13 +188,16 @@ class FirmwareBoard:
             self._set_armed(True, "--arm at start-up")
         print(f"[firmware] {o.profile} over {link.description}, {o.clock}", file=sys.stderr, flush=True)
         try:
-            if o.clock == "lockstep":
-                self._lockstep_loop()
-            else:
-                self._realtime_loop()
-        except LinkError as exc:
-            print(f"[firmware] link lost: {exc}", file=sys.stderr, flush=True)
-            return 1
+            while not self.stop_requested:
+                try:
+                    if o.clock == "lockstep":
+                        self._lockstep_loop()
+                    else:
+                        self._realtime_loop()
+                except LinkError as exc:
+                    print(f"[firmware] link lost: {exc}", file=sys.stderr, flush=True)
+                    if not self._reconnect(link):
+                        return 1
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
@@ -185,6 +206,21 @@ class FirmwareBoard:
 
     def _request_stop(self, signum, frame) -> None:
         self.stop_requested = True
+
+    def _reconnect(self, link) -> bool:
+        """A serial device that vanished: reopen it every RECONNECT_PERIOD_S until it is back."""
+        if not hasattr(link, "reopen"):
+            return False
+        while not self.stop_requested:
+            time.sleep(RECONNECT_PERIOD_S)
+            try:
+                link.reopen()
+            except LinkError:
+                continue
+            print(f"[firmware] {link.description} is back", file=sys.stderr, flush=True)
+            self._new_session()
+            return True
+        return False
 
     def _heartbeat_if_due(self, now_ns: int) -> None:
         if now_ns >= self.next_heartbeat_ns:

@@ -214,3 +214,33 @@ def test_signing_keeps_forged_and_unsigned_frames_out(tmp_path):
     # the replies kept going to the real firmware: its commands arrived until it stopped
     received = log.frames["controller_to_plant"]
     assert sum(f.msg_name == "HIL_ACTUATOR_CONTROLS" for f in received) > 500
+
+
+def test_plant_killed_and_restarted_against_a_running_firmware(tmp_path):
+    """firmware_sim sees the sensor clock go back to 0, starts a new session, answers again."""
+    import socket
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    first = start_hil("plant", "--scenario", "hover", "--clock", "lockstep", "--link", f"udpin:127.0.0.1:{port}",
+                      "--log", str(tmp_path / "first.mcap"), "--duration", "0")
+    firmware = start_hil("firmware", "--scenario", "surge", "--clock", "lockstep", "--arm",
+                         "--link", f"udpout:127.0.0.1:{port}")
+    try:
+        time.sleep(4.0)
+        first.kill()
+        first.wait()
+        summary = tmp_path / "second.json"
+        second = start_hil("plant", "--scenario", "hover", "--clock", "lockstep", "--link",
+                           f"udpin:127.0.0.1:{port}", "--log", str(tmp_path / "second.mcap"),
+                           "--duration", "3", "--summary-file", str(summary))
+        assert second.wait(120) == 0, second.stderr.read()[-2000:]
+    finally:
+        firmware.terminate()
+        firmware.wait(10)
+    s = json.loads(summary.read_text())
+    assert s["status"] == "ok" and s["lockstep_timeouts"] == 0
+    assert s["messages"]["received_by_name"]["HIL_ACTUATOR_CONTROLS"] >= 750
+    # the first plant's log survived its SIGKILL, closed by its writer
+    assert read_run_log(tmp_path / "first.mcap").summary_metadata["exit_status"] == "producer_lost"
