@@ -49,3 +49,20 @@ def wait_for_ready_file(path, timeout=60):
             return json.loads(path.read_text())
         time.sleep(0.05)
     raise AssertionError(f"the plant did not write {path} within {timeout} s")
+
+
+def start_realtime_plant(tmp_path, scenario="hover", *extra):
+    """`hil plant` in real time on udpin:127.0.0.1:<free port>, until stopped.
+
+    Returns (process, log path, port) once the plant's link is open.
+    """
+    log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
+    plant = start_hil("plant", "--scenario", scenario, "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
+                      "--log", str(log_path), "--ready-file", str(ready), "--duration", "0", *extra)
+    return plant, log_path, wait_for_ready_file(ready)["local_address"][1]
+
+
+def start_realtime_firmware(port, *extra):
+    """firmware_sim in real time, armed, flying the surge set-points, sending to the plant's port."""
+    return start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
+                     "--link", f"udpout:127.0.0.1:{port}", *extra)

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from hil.report import make_report
 from hil.run_log_reader import read_run_log
 from hil.signing import SigningConfig, enable_signing
-from tests.conftest import CONFIGS, run_hil, start_hil, wait_for_ready_file
+from tests.conftest import CONFIGS, run_hil, start_hil, start_realtime_firmware, start_realtime_plant
 
 
 
@@ -56,14 +56,9 @@ def test_surge_in_lockstep_survives_20_percent_loss_and_20_ms_jitter_both_ways(t
 
 
 def test_frozen_controller_goes_neutral_and_recovers(tmp_path):
-    log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
-    plant = start_hil("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
-                   "--log", str(log_path), "--ready-file", str(ready), "--duration", "0",
-                   "--failsafe-timeout", "0.5")
+    plant, log_path, port = start_realtime_plant(tmp_path, "hover", "--failsafe-timeout", "0.5")
     try:
-        port = wait_for_ready_file(ready)["local_address"][1]
-        firmware = start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
-                          "--link", f"udpout:127.0.0.1:{port}")
+        firmware = start_realtime_firmware(port)
         time.sleep(3.0)
         stopped_at = time.time_ns()
         firmware.send_signal(signal.SIGSTOP)
@@ -175,15 +170,12 @@ def test_signing_keeps_forged_and_unsigned_frames_out(tmp_path):
     key_file = tmp_path / "key"
     key_file.write_text(key.hex())
     key_file.chmod(0o600)
-    log_path, ready, summary = tmp_path / "run.mcap", tmp_path / "ready.json", tmp_path / "summary.json"
-    plant = start_hil("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
-                   "--log", str(log_path), "--ready-file", str(ready), "--duration", "0",
-                   "--signing-key-file", str(key_file), "--summary-file", str(summary))
+    summary = tmp_path / "summary.json"
+    plant, log_path, port = start_realtime_plant(tmp_path, "hover", "--signing-key-file", str(key_file),
+                                                 "--summary-file", str(summary))
     firmware = None
     try:
-        port = wait_for_ready_file(ready)["local_address"][1]
-        firmware = start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
-                          "--link", f"udpout:127.0.0.1:{port}", "--signing-key-file", str(key_file))
+        firmware = start_realtime_firmware(port, "--signing-key-file", str(key_file))
         time.sleep(2.5)
         import socket
         forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from hil.run_log_reader import read_run_log
 from plant.sensors import depth_from_pressure_m
-from tests.conftest import run_hil, start_hil, wait_for_ready_file
+from tests.conftest import run_hil, start_realtime_firmware, start_realtime_plant
 
 # Tolerances for "within 1 %": relative 1 %, or an absolute floor for values that end
 # near zero (a 1 % band around 0.002 deg is below float32 and 1 us PWM resolution).
@@ -99,21 +99,15 @@ def test_log_holds_every_frame_and_sensors_match_the_truth(tmp_path):
 
 
 def test_failsafe_when_firmware_dies_and_recovery_when_it_returns(tmp_path):
-    log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
-    plant = start_hil("plant", "--scenario", "hover", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
-                   "--log", str(log_path), "--ready-file", str(ready), "--duration", "0",
-                   "--failsafe-timeout", "0.3")
+    plant, log_path, port = start_realtime_plant(tmp_path, "hover", "--failsafe-timeout", "0.3")
     try:
-        port = wait_for_ready_file(ready)["local_address"][1]
-        firmware_args = ("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
-                         "--link", f"udpout:127.0.0.1:{port}")
-        firmware = start_hil(*firmware_args)
+        firmware = start_realtime_firmware(port)
         time.sleep(3.0)
         killed_at = time.time_ns()
         firmware.kill()
         firmware.wait()
         time.sleep(1.5)
-        firmware = start_hil(*firmware_args)
+        firmware = start_realtime_firmware(port)
         time.sleep(3.0)
         firmware.terminate()
         firmware.wait(10)
@@ -138,13 +132,8 @@ def test_failsafe_when_firmware_dies_and_recovery_when_it_returns(tmp_path):
 
 
 def _plant_and_firmware(tmp_path):
-    log_path, ready = tmp_path / "run.mcap", tmp_path / "ready.json"
-    plant = start_hil("plant", "--scenario", "surge", "--clock", "realtime", "--link", "udpin:127.0.0.1:0",
-                   "--log", str(log_path), "--ready-file", str(ready), "--duration", "0")
-    port = wait_for_ready_file(ready)["local_address"][1]
-    firmware = start_hil("firmware", "--scenario", "surge", "--clock", "realtime", "--arm",
-                      "--link", f"udpout:127.0.0.1:{port}")
-    return log_path, plant, firmware
+    plant, log_path, port = start_realtime_plant(tmp_path, "surge")
+    return log_path, plant, start_realtime_firmware(port)
 
 
 def _writer_pid(log_path):

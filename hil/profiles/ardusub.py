@@ -42,14 +42,14 @@ vehicle sitting at exactly neutral reads as disarmed. The real arm state is HEAR
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from hil.profiles.base import (
+    CommandValidatingPlantProfile,
     DepthSensingControllerProfile,
     INT16,
     ControllerSensorView,
-    IntFieldEncoder,
     PlantTruth,
     ThrusterCommand,
 )
@@ -70,7 +70,7 @@ def time_boot_ms(time_usec: int) -> int:
     return (int(time_usec) // 1000) % UINT32_MODULUS
 
 
-class ArduSubPlantProfile:
+class ArduSubPlantProfile(CommandValidatingPlantProfile):
     """The plant's side of the ArduSub profile (see the module docstring).
 
     used_channels: 0-based servo indices that drive thrusters and are validated
@@ -85,17 +85,6 @@ class ArduSubPlantProfile:
     # A typical telemetry stream rate: the three messages (~110 bytes per step) fit a
     # 115200-baud telemetry link at under half its capacity.
     default_rate_hz = 50.0
-
-    def __init__(self, *, used_channels: Iterable[int] | None = None) -> None:
-        self.used_channels = None if used_channels is None else frozenset(used_channels)
-        self._int = IntFieldEncoder()
-        self.nonfinite_sent = 0
-        self.rejected_commands = 0
-        self.clamped_values = 0
-
-    @property
-    def saturated_fields(self) -> int:
-        return self._int.saturated
 
     def sensor_messages(self, mav: Any, truth: PlantTruth, readings: SensorReadings) -> list[Any]:
         """[SCALED_IMU2,] [SCALED_PRESSURE2,] ATTITUDE (the tick, last)."""

@@ -17,7 +17,7 @@ says otherwise (the profiles convert at the wire).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -132,6 +132,27 @@ class ControllerProfile(Protocol):
                         armed: bool) -> Any:
         """The pymavlink actuator message answering the tick at ``answers_time_usec``."""
         ...
+
+
+class CommandValidatingPlantProfile:
+    """What both plant sides share: which channels matter, and the counters of what was fixed.
+
+    used_channels: the output channels that drive a thruster (None = all); only they can
+    reject a command or count as clamped. nonfinite_sent: NaN/inf values we were asked to
+    send; rejected_commands, clamped_values: what came back invalid; saturated_fields:
+    integer wire fields saturated on the way out.
+    """
+
+    def __init__(self, *, used_channels: Iterable[int] | None = None) -> None:
+        self.used_channels = None if used_channels is None else frozenset(used_channels)
+        self._int = IntFieldEncoder()
+        self.nonfinite_sent = 0
+        self.rejected_commands = 0
+        self.clamped_values = 0
+
+    @property
+    def saturated_fields(self) -> int:
+        return self._int.saturated
 
 
 class DepthSensingControllerProfile:

@@ -36,11 +36,11 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from hil.profiles.base import (
+    CommandValidatingPlantProfile,
     DepthSensingControllerProfile,
     INT16,
     INT32,
     ControllerSensorView,
-    IntFieldEncoder,
     PlantTruth,
     ThrusterCommand,
     validate_channels,
@@ -69,7 +69,7 @@ def _nonfinite(*values: float) -> int:
     return sum(not math.isfinite(float(v)) for v in values)
 
 
-class Px4PlantProfile:
+class Px4PlantProfile(CommandValidatingPlantProfile):
     """The plant's side of the PX4 profile (see the module docstring).
 
     home_lat_deg, home_lon_deg, home_alt_m: WGS84 position of the NED origin; positions
@@ -97,15 +97,7 @@ class Px4PlantProfile:
         self.home_alt_m = float(home_alt_m)
         self.gravity_m_s2 = float(gravity_m_s2)
         self.send_ground_truth = bool(send_ground_truth)
-        self.used_channels = None if used_channels is None else frozenset(used_channels)
-        self._int = IntFieldEncoder()
-        self.nonfinite_sent = 0
-        self.rejected_commands = 0
-        self.clamped_values = 0
-
-    @property
-    def saturated_fields(self) -> int:
-        return self._int.saturated
+        super().__init__(used_channels=used_channels)
 
     # --- sensors ---------------------------------------------------------------------------
 
