@@ -91,7 +91,7 @@ class FirmwareBoard:
             print(f"[firmware] {'armed' if armed else 'disarmed'} ({why})", file=sys.stderr, flush=True)
 
     # -- inputs -------------------------------------------------------------------------
-    def _handle(self, received) -> bool:
+    def _handle(self, received, on_tick=None) -> bool:
         """Process messages; True if a sensor tick arrived."""
         tick = False
         mav = self.endpoint.mav
@@ -104,6 +104,10 @@ class FirmwareBoard:
             if self.profile.update_view(msg, self.view):
                 tick = True
                 self.newest_tick_usec = self.view.time_usec
+                if on_tick is not None:
+                    # Every tick gets its own step, even when several arrive in one chunk:
+                    # answering only the newest would step the PID once with a double dt.
+                    on_tick()
             elif name == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
                 self._set_armed(msg.param1 >= 0.5, "MAV_CMD_COMPONENT_ARM_DISARM")
                 self.endpoint.send(mav.command_ack_encode(msg.command, mavlink2.MAV_RESULT_ACCEPTED))
@@ -230,21 +234,21 @@ class FirmwareBoard:
     def _lockstep_loop(self) -> None:
         """One control step per sensor tick; dt from the tick's time (the plant's clock)."""
         self.next_heartbeat_ns = time.monotonic_ns()
-        default_dt = self.options.scenario.step_s
         while not self.stop_requested:
             self._heartbeat_if_due(time.monotonic_ns())
-            if not self._handle(self.endpoint.receive(0.1)):
-                continue
-            tick = self.view.time_usec
-            if tick == self.last_tick_usec and self.last_command is not None:
-                # The plant asked again (our answer or its sensors were lost): same answer,
-                # and the controller does not step twice on one tick.
-                self._send_command(self.last_command)
-                continue
-            dt = default_dt if self.last_tick_usec is None or tick <= self.last_tick_usec \
-                else (tick - self.last_tick_usec) / 1e6
-            self.last_tick_usec = tick
-            self._control_step(dt)
+            self._handle(self.endpoint.receive(0.1), on_tick=self._lockstep_tick)
+
+    def _lockstep_tick(self) -> None:
+        tick = self.view.time_usec
+        if tick == self.last_tick_usec and self.last_command is not None:
+            # The plant asked again (our answer or its sensors were lost): same answer,
+            # and the controller does not step twice on one tick.
+            self._send_command(self.last_command)
+            return
+        dt = self.options.scenario.step_s if self.last_tick_usec is None or tick <= self.last_tick_usec \
+            else (tick - self.last_tick_usec) / 1e6
+        self.last_tick_usec = tick
+        self._control_step(dt)
 
     def _realtime_loop(self) -> None:
         """Own clock, own rate, absolute deadlines; uses the newest sensor values."""

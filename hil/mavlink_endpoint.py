@@ -219,7 +219,7 @@ class MavlinkEndpoint:
     def send(self, msg: Any, *, log_time_ns: int | None = None) -> bytes:
         """Pack ``msg`` (MAVLink 2, our ids, our next sequence number), send it, log it.
 
-        log_time_ns: wall-clock ns for the log record; default time.time_ns() after the send.
+        log_time_ns: wall-clock ns for the log record; default time.time_ns() just before the write.
         Returns the frame's wire bytes. Raises what ``link.send`` raises (LinkError on a
         closed link) and struct.error if a field does not fit its type (a caller bug:
         the profiles saturate their integer fields).
@@ -241,8 +241,9 @@ class MavlinkEndpoint:
             self.mav.total_packets_sent += 1
             self.mav.total_bytes_sent += len(raw)
             raws.append(raw)
-        self.link.send(raws[0] if len(raws) == 1 else b"".join(raws))
+        # Stamped before the write: on one core the write can run the peer before it returns.
         wall = time.time_ns() if log_time_ns is None else log_time_ns
+        self.link.send(raws[0] if len(raws) == 1 else b"".join(raws))
         for msg, raw in zip(msgs, raws):
             self.stats.frames_sent += 1
             self.stats.bytes_sent += len(raw)
