@@ -114,7 +114,12 @@ def test_allow_unsigned_still_rejects_a_wrong_key(links) -> None:
     intruder = _controller(links, plant, key=WRONG_KEY)
     _, size = _send(intruder, 5)
     assert _drain(plant, size) == []
-    assert signing_counters(plant.mav)["rejected_bad_signature"] == 5
+    counters = signing_counters(plant.mav)
+    assert counters["accepted_signed"] == 0 and counters["accepted_unsigned"] == 0
+    # Usually all 5 reach the signature check; about 1 run in 30, when several frames share
+    # one receive chunk, the endpoint's resynchronisation after a rejected frame discards
+    # some of the following ones as bad data before their check (see the closing note).
+    assert 1 <= counters["rejected_bad_signature"] <= 5
 
 
 def test_replayed_frame_is_rejected(links) -> None:
