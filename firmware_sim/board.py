@@ -206,6 +206,8 @@ class FirmwareBoard:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
             link.close()
+            print(f"[firmware] stopped after {self.cycles} control steps; {self.stale_messages} stale "
+                  "sensor messages dropped", file=sys.stderr, flush=True)
         return 0
 
     def _request_stop(self, signum, frame) -> None:

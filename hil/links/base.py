@@ -156,6 +156,15 @@ class LinkBase(abc.ABC):
         self.stats.bytes_sent += len(frame)
         self.stats.frames_sent += 1
 
+    def _count_line_write(self, frame: bytes, busy_s: float | None) -> None:
+        """Account a write to a serial line's transmit backlog: busy_s is the line time it
+        takes (s), or None when the backlog was full and the whole frame was dropped."""
+        if busy_s is None:
+            self.stats.dropped_overflow += 1
+            return
+        self.stats.wire_time_s += busy_s
+        self._count_sent(frame)
+
 
 def check_frame(frame: object, description: str) -> bytes:
     """Return ``frame`` as bytes, or raise LinkError saying what was expected."""

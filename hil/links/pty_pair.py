@@ -89,11 +89,7 @@ class PtyLink(LinkBase):
             busy = self._tx.submit(frame)
         except OSError as exc:
             raise LinkError(f"{self.description}: write failed: {exc}") from exc
-        if busy is None:
-            self.stats.dropped_overflow += 1
-            return
-        self.stats.wire_time_s += busy
-        self._count_sent(frame)
+        self._count_line_write(frame, busy)
 
     def receive(self, timeout_s: float) -> bytes:
         timeout_s = check_timeout(timeout_s, self.description)
